@@ -16,13 +16,13 @@ from pydantic import Field, ValidationError, model_validator
 
 from synth.config_base import StrictModel, validation_error_to_config_error
 from synth.errors import ConfigError
-from synth.isp import IspConfig
-from synth.pattern import PatternConfig
-from synth.ppn import PpnConfig
-from synth.render import RenderConfig
-from synth.rig import RigConfig
-from synth.scene_spec import SceneSamplerConfig
-from synth.sensor import SensorConfig
+from synth.camera.isp import IspConfig
+from synth.rig.pattern import PatternConfig
+from synth.camera.ppn import PpnConfig
+from synth.render.passes import RenderConfig
+from synth.rig.geometry import RigConfig
+from synth.scene.sampler import SceneSamplerConfig
+from synth.camera.sensor import SensorConfig
 
 SCHEMA_VERSION = 1
 

@@ -126,7 +126,7 @@ def check_memory(estimate: MemoryEstimate) -> None:
     )
 
 
-#: Largest projector pattern side (the camera's own bound in :class:`synth.rig.CameraConfig`).
+#: Largest projector pattern side (the camera's own bound in :class:`synth.rig.geometry.CameraConfig`).
 MAX_PATTERN_PX = 16384
 
 

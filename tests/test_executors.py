@@ -60,7 +60,7 @@ def test_unknown_executor_and_bad_numbers(tmp_path, capsys):
 
 def test_ray_missing_is_a_clear_error(monkeypatch):
     from synth.errors import ConfigError
-    from synth.executors import import_ray
+    from synth.dataset.executors import import_ray
 
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ConfigError, match=r"Ray is not installed.*pip install 'ray\[default\]'"):
@@ -68,7 +68,7 @@ def test_ray_missing_is_a_clear_error(monkeypatch):
 
 
 def test_registry_and_threads():
-    from synth.executors import EXECUTORS, ExecutorOptions, available_cores
+    from synth.dataset.executors import EXECUTORS, ExecutorOptions, available_cores
 
     assert {"local", "ray"} <= set(EXECUTORS)
     assert ExecutorOptions(workers=1).threads_per_worker == available_cores()
@@ -76,8 +76,8 @@ def test_registry_and_threads():
 
 
 def test_work_units_do_not_depend_on_order_or_workers():
-    from synth.dataset import sample_seed
-    from synth.executors import WorkUnit
+    from synth.dataset.writer import sample_seed
+    from synth.dataset.executors import WorkUnit
 
     a = [WorkUnit(i, sample_seed(9, i)) for i in range(50)]
     b = [WorkUnit(i, sample_seed(9, i)) for i in reversed(range(50))]
@@ -87,7 +87,7 @@ def test_work_units_do_not_depend_on_order_or_workers():
 
 def test_mismatched_unit_is_a_failed_outcome_not_a_crash(tmp_path):
     from synth.config import load_config
-    from synth.executors import WorkUnit, run_unit
+    from synth.dataset.executors import WorkUnit, run_unit
 
     cfg = load_config(None, ["rig.resolution_scale=0.05"])
     o = run_unit(cfg, tmp_path, WorkUnit(0, 12345), retries=1)

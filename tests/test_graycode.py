@@ -1,4 +1,4 @@
-"""The simulated Gray-code GT measurement (synth.graycode): code round trips, decoding on an
+"""The simulated Gray-code GT measurement (synth.studies.graycode): code round trips, decoding on an
 analytic plane (noise-free and through the noisy sensor), the exactness of the linear-combination
 shortcut, and the failure classification of a dark region.
 
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from synth.config import load_config
-from synth.dataset import GenerationContext
-from synth.graycode import (
+from synth.dataset.writer import GenerationContext
+from synth.studies.graycode import (
     FAILURE_CLASSES,
     GraycodeConfig,
     auto_period_px,
@@ -35,7 +35,8 @@ from synth.graycode import (
     write_curve,
     write_result,
 )
-from synth.scene_spec import load_scene, plane_scene, translation_matrix
+from synth.scene.analytic import plane_scene, translation_matrix
+from synth.scene.spec import load_scene
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SCALE = 0.05  # 96x60
@@ -213,7 +214,7 @@ def _two_albedo_wall(dark_albedo: float):
     wall = base.shapes[0]
     halves = []
     for name, x, albedo in (("bright", 0.0825 - 0.75, 0.8), ("dark", 0.0825 + 0.75, dark_albedo)):
-        from synth.scene_spec import SpectrumSpec
+        from synth.scene.spec import SpectrumSpec
 
         mat = wall.material.model_copy(update={"reflectance": SpectrumSpec.flat(albedo), "label": f"flat:{albedo:g}"})
         halves.append(wall.model_copy(update={"name": name, "params": {"width_m": 1.5, "height_m": 2.0},

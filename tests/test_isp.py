@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from synth import spectra
+from synth.rig import spectra
 from synth.errors import ConfigError
-from synth.isp import (
+from synth.camera.isp import (
     CCMS,
     DEMOSAICERS,
     OPENCV_BAYER_CODES,
@@ -21,7 +21,7 @@ from synth.isp import (
     process_raw,
     u8_to_linear,
 )
-from synth.sensor import BAYER_LAYOUTS, SensorConfig, bayer_mosaic, electrons_to_dn
+from synth.camera.sensor import BAYER_LAYOUTS, SensorConfig, bayer_mosaic, electrons_to_dn
 
 FLAT = np.array([0.7, 0.4, 0.2])  # distinct channels: any R/G/B mix-up shows
 

@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from synth.layouts import reference_point, sample_ambient
-from synth.render import RenderConfig, render_sample
-from synth.rig import RigConfig, build_rig
-from synth.scene_spec import (MaterialSpec, SceneSamplerConfig, SpectrumSpec, TextureSpec, load_scene, plane_scene,
-                              sample_scene, save_scene)
-from synth.spectra import illuminant_sd
+from synth.scene.layouts import reference_point, sample_ambient
+from synth.render.passes import RenderConfig, render_sample
+from synth.rig.geometry import RigConfig, build_rig
+from synth.scene.analytic import plane_scene
+from synth.scene.sampler import SceneSamplerConfig, sample_scene
+from synth.scene.spec import MaterialSpec, SpectrumSpec, TextureSpec, load_scene, save_scene
+from synth.rig.spectra import illuminant_sd
 
 pytestmark = pytest.mark.render
 H_J_S, C_M_S = 6.62607015e-34, 299792458.0
@@ -42,7 +43,7 @@ def _patch(img, u, v, half=2):
 def test_ambient_ratio_on_white_plane(rig, spectral_inputs, setup, ratio):
     """White Lambertian plane at the reference depth, uniform pattern of drive a: the irradiances
     recovered from the two passes' camera responses at the reference point have the configured
-    ratio (synth.lights: E_proj = Σ P_k a / (A_1m z²), E_amb = ∫S dλ · Σ level·geometry)."""
+    ratio (synth.scene.lights: E_proj = Σ P_k a / (A_1m z²), E_amb = ∫S dλ · Σ level·geometry)."""
     cfg = SceneSamplerConfig(ambient_setups={setup: 1.0}, ambient_ratio_range=(ratio, ratio),
                              ambient_illuminants=["A"], pattern_mean_drive=(A_DRIVE,) * 3,
                              projector_power_w=rig.projector.power_w,

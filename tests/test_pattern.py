@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from synth.commands import pattern as pattern_cmd
 from synth.errors import ConfigError
-from synth.pattern import (
+from synth.rig.pattern import (
     SCRAMBLE_METHODS,
     PatternConfig,
     make_pattern,

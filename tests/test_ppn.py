@@ -13,8 +13,8 @@ from pydantic import ValidationError
 
 from synth.commands import ppn as ppn_cmd
 from synth.errors import ConfigError
-from synth.isp import linear_to_u8
-from synth.ppn import (
+from synth.camera.isp import linear_to_u8
+from synth.camera.ppn import (
     ENCODINGS,
     PHASE_DECODERS,
     PpnConfig,

@@ -146,7 +146,7 @@ def test_kill9_twenty_times_then_resume_is_byte_identical(reference, tiny_config
     ids=["disk-full", "permission"],
 )
 def test_write_errors_are_clear_and_damage_nothing(exc, needles, tiny_config, tmp_path, monkeypatch, capsys):
-    from synth import dataset
+    from synth.dataset import writer as dataset
 
     out = tmp_path / "ds"
     common = ["generate", "--config", str(tiny_config), "--out", str(out), "--workers", "1", "--no-progress"]
@@ -312,7 +312,7 @@ def test_memory_model_bounds_its_calibration():
 
 
 def test_injected_failure_hook_is_inert_without_its_variable(monkeypatch):
-    from synth.dataset import InjectedFailure, injected_failure_hook
+    from synth.dataset.writer import InjectedFailure, injected_failure_hook
 
     monkeypatch.delenv("SYNTH_TEST_FAIL_SAMPLES", raising=False)
     injected_failure_hook(1)

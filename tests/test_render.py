@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from synth.ground_truth import check_left_disparity
-from synth.pattern import PatternConfig, make_pattern
-from synth.render import RenderConfig, render_sample
-from synth.rig import RigConfig, build_rig
-from synth.scene_spec import load_scene, plane_scene
-from synth.spectra import illuminant_sd
+from synth.render.ground_truth import check_left_disparity
+from synth.rig.pattern import PatternConfig, make_pattern
+from synth.render.passes import RenderConfig, render_sample
+from synth.rig.geometry import RigConfig, build_rig
+from synth.scene.analytic import plane_scene
+from synth.scene.spec import load_scene
+from synth.rig.spectra import illuminant_sd
 
 pytestmark = pytest.mark.render
 
@@ -261,8 +262,8 @@ def test_projector_spectral_methods_on_coloured_plane(rig, spectral_inputs, patc
     LED line), whose error is second order in the line width but large on saturated colours:
     measured up to 4.7 % (B channel of "yellow green", whose reflectance falls steeply across
     the green LED line), while ``exact`` stays within its Monte Carlo noise (≤ 5e-4 at 64 spp)."""
-    from synth.scene_spec import MaterialSpec, SpectrumSpec
-    from synth.spectra import colorchecker_reflectance
+    from synth.scene.spec import MaterialSpec, SpectrumSpec
+    from synth.rig.spectra import colorchecker_reflectance
 
     wl_r, refl = colorchecker_reflectance(patch)
     spec = plane_scene(1.0)
@@ -350,7 +351,7 @@ def _rms(x: np.ndarray) -> float:
 def test_pattern_phase_on_plane(phase_renders, rig, spectral_inputs):
     """Undo the QE crosstalk with M⁻¹, decode, compare with the phase the projector pixel
     encodes. The projector pass is rendered per primary and channel with the LED line folded
-    into the film band (synth.mitsuba_scene), so no spectral noise is left on this neutral
+    into the film band (synth.render.compile), so no spectral noise is left on this neutral
     plane. Measured at 96x60, cells of 32 projector px, seed 3: RMS below 1e-4 rad at 4 and
     256 spp (before the split into single-band renders: 0.19 rad at 4 spp)."""
     pattern, renders = phase_renders

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from synth import meshes
+from synth.scene import meshes
 from synth.errors import ConfigError
-from synth.families import OBJECT_FAMILIES, family_params, sample_family_shape
-from synth.layouts import LAYOUTS
-from synth.scene_spec import SceneSamplerConfig, load_scene, sample_scene, save_scene, scene_to_yaml
-from synth.scene_stats import dataset_scene_specs, scene_statistics
+from synth.scene.families import OBJECT_FAMILIES, family_params, sample_family_shape
+from synth.scene.layouts import LAYOUTS
+from synth.scene.sampler import SceneSamplerConfig, sample_scene
+from synth.scene.spec import load_scene, save_scene, scene_to_yaml
+from synth.scene.stats import dataset_scene_specs, scene_statistics
 
 TAN_X, TAN_Y, BASELINE_M = 960 / 2048, 600 / 2048, 0.165
 GEOMETRIC_FAMILIES = ["primitive", "blob", "thin", "container", "box_stack"]

@@ -8,24 +8,11 @@ import numpy as np
 import pytest
 import yaml
 
-from synth import meshes
+from synth.scene import meshes
 from synth.errors import ConfigError
-from synth.scene_spec import (
-    AmbientSpec,
-    MaterialSpec,
-    SceneSamplerConfig,
-    SceneSpec,
-    ShapeSpec,
-    SpectrumSpec,
-    load_scene,
-    plane_scene,
-    sample_scene,
-    save_scene,
-    scene_from_dict,
-    scene_to_yaml,
-    translation_matrix,
-    write_example_scenes,
-)
+from synth.scene.analytic import plane_scene, translation_matrix
+from synth.scene.sampler import SceneSamplerConfig, sample_scene, write_example_scenes
+from synth.scene.spec import AmbientSpec, MaterialSpec, SceneSpec, ShapeSpec, SpectrumSpec, load_scene, save_scene, scene_from_dict, scene_to_yaml
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 CFG = SceneSamplerConfig()
@@ -85,7 +72,7 @@ def test_sampled_scene_structure(sampled):
         assert roles.count("background") == 2  # wall + floor
         assert {s.name for s in spec.shapes} >= {"wall", "floor"}
         assert spec.ambient.illuminant in CFG.ambient_illuminants
-        # the ambient level is set from the ambient/projector ratio (synth.lights)
+        # the ambient level is set from the ambient/projector ratio (synth.scene.lights)
         lo, hi = CFG.ambient_ratio_range
         assert lo * 0.999 <= spec.ambient.ratio_to_projector <= hi * 1.001
         assert spec.ambient.radiance_w_m2_sr_nm > 0 and spec.ambient.is_on()

@@ -11,8 +11,8 @@ import pytest
 from pydantic import ValidationError
 
 from synth.errors import ConfigError
-from synth.ppn import PpnConfig, ppn, rgb_to_wrapped_phase
-from synth.sensor import (
+from synth.camera.ppn import PpnConfig, ppn, rgb_to_wrapped_phase
+from synth.camera.sensor import (
     BAYER_LAYOUTS,
     SensorConfig,
     apply_crosstalk,
@@ -333,7 +333,7 @@ def test_fixed_patterns_follow_the_serial():
     assert np.std(o1) == pytest.approx(2.0, rel=0.3)
     # The pattern is fixed across processes too (stable hash of the serial, not Python's hash()).
     code = (
-        "from synth.sensor import fixed_pattern_maps; "
+        "from synth.camera.sensor import fixed_pattern_maps; "
         "g, o = fixed_pattern_maps('SN123', (16, 24), 1.0, 2.0); "
         "print(repr(float(g.sum())), repr(float(o.sum())))"
     )
@@ -370,7 +370,7 @@ def test_simulate_raw_info_and_rng_required():
 def test_auto_exposure_meters_the_percentile_and_is_invariant_to_brightness():
     """The metered percentile lands at the target fraction of the full well; scaling the scene
     brightness by 2 halves the exposure and gives the same mean electrons; the cap holds."""
-    from synth.sensor import auto_exposed
+    from synth.camera.sensor import auto_exposed
 
     rng = np.random.default_rng(1)
     proj = (rng.random((64, 64, 3)) * 3e17).astype(np.float32)

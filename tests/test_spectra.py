@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from synth import spectra
+from synth.rig import spectra
 from synth.errors import ConfigError
 
 REPO_SPECTRA = Path(__file__).resolve().parents[1] / "spectra"

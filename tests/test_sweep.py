@@ -21,7 +21,7 @@ from synthtest import tiny_config as write_tiny_config
 
 from synth.config import GenerateConfig
 from synth.errors import ConfigError
-from synth.sweep import (
+from synth.dataset.sweep import (
     SweepAxis,
     make_plan,
     parse_axis,
@@ -137,10 +137,10 @@ def test_mitsuba_is_never_used(source: Path, tmp_path: Path) -> None:
                 if name.split(".")[0] in ("mitsuba", "drjit"):
                     raise ImportError("sweep must not import " + name)
         sys.meta_path.insert(0, Block())
-        import synth.backend
+        import synth.render.backend
         def refuse():
-            raise RuntimeError("synth.backend.mitsuba() called by a sweep")
-        synth.backend.mitsuba = refuse
+            raise RuntimeError("synth.render.backend.mitsuba() called by a sweep")
+        synth.render.backend.mitsuba = refuse
         from synth.cli import main
         rc = main(["sweep", {str(source)!r}, "--set", "sensor.crosstalk=0.05,0.1", "--set", "ppn.decoder=paper",
                    "--out", {str(out)!r}, "--no-progress"])
@@ -316,7 +316,7 @@ def test_random_k_is_k_distinct_grid_points_deterministic_in_seed() -> None:
 
 
 def test_shipped_grid_files(tmp_path: Path) -> None:
-    from synth.sweep import load_grid
+    from synth.dataset.sweep import load_grid
 
     for name, n in (("sweep_crosstalk.yaml", 20), ("sweep_ambient.yaml", 12)):
         axes, settings = load_grid(REPO / "render_configs" / name)

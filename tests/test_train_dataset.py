@@ -193,7 +193,7 @@ def test_resize_disparity_never_spreads_inf():
 
 
 def test_gain_offset_jitter_leaves_the_phase_unchanged():
-    from synth.ppn import rgb_to_wrapped_phase
+    from synth.camera.ppn import rgb_to_wrapped_phase
 
     s = _textured_pair()
     s.left = 60 + 0.5 * s.left  # keep clear of clipping

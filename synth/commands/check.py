@@ -156,8 +156,8 @@ def check_sample(folder: Path, export: dict[str, Any]) -> list[str]:
 
 def check_dataset(out_dir: Path) -> tuple[int, list[str]]:
     """(number of complete samples checked, problems as ``"NNNNNN: what"`` / ``"dataset: what"``)."""
-    from synth.dataset import SAMPLES_DIR, existing_samples
-    from synth.executors import ERRORS_DIR
+    from synth.dataset.writer import SAMPLES_DIR, existing_samples
+    from synth.dataset.executors import ERRORS_DIR
 
     ds = out_dir / "dataset.json"
     try:

@@ -2,7 +2,7 @@
 
 Exit codes: 0 every sample written; 1 a sample failed (see ``DIR/errors/``) or the output could
 not be written; 2 bad input (config, arguments, a run too large for this machine's memory).
-See :mod:`synth.executors` for ``--executor``/``--workers`` and cluster output."""
+See :mod:`synth.dataset.executors` for ``--executor``/``--workers`` and cluster output."""
 
 from __future__ import annotations
 
@@ -36,10 +36,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="override a config value, e.g. --set render.ambient_spp=64 (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="validate the config and print the plan; render nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    from synth.executors import EXECUTORS, available_cores
+    from synth.dataset.executors import EXECUTORS, available_cores
 
     p.add_argument("--executor", metavar="NAME", default="local",
-                   help=f"where samples render: {', '.join(sorted(EXECUTORS))} (see synth.executors)")
+                   help=f"where samples render: {', '.join(sorted(EXECUTORS))} (see synth.dataset.executors)")
     p.add_argument("--workers", metavar="N", type=int, default=None,
                    help=f"parallel workers (default: the cores, here {available_cores()}); 1 = in this process")
     p.add_argument("--address", metavar="ADDR", default=None,
@@ -51,7 +51,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from synth.errors import ConfigError
-    from synth.executors import EXECUTORS, ExecutorOptions, available_cores
+    from synth.dataset.executors import EXECUTORS, ExecutorOptions, available_cores
     from synth.limits import check_memory, estimate_memory
 
     overrides = list(args.overrides)
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if args.retries < 0:
         raise ConfigError(f"--retries must be >= 0, got {args.retries}")
-    from synth.dataset import GenerationContext, ndisp_for
+    from synth.dataset.writer import GenerationContext, ndisp_for
 
     ctx = GenerationContext.build(cfg)
     rig = ctx.rig
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"synth generate: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
-        from synth.dataset import os_error_message
+        from synth.dataset.writer import os_error_message
 
         print(f"synth generate: error: {os_error_message(exc, 'write', args.out)}", file=sys.stderr)
         return 1
@@ -118,19 +118,8 @@ def generate_dataset(
     the failure summary to stderr (without it, a failed sample raises :class:`SynthError`).
     A storage error (disk full, permission denied) always raises :class:`SampleWriteError`.
     """
-    from synth.dataset import (
-        clean_partial,
-        existing_samples,
-        prepare_output,
-        rebuild_manifest,
-        write_pattern_files,
-    )
-    from synth.executors import (
-        ExecutorOptions,
-        clear_error_file,
-        failure_summary,
-        run_generation,
-    )
+    from synth.dataset.writer import clean_partial, existing_samples, prepare_output, rebuild_manifest, write_pattern_files
+    from synth.dataset.executors import ExecutorOptions, clear_error_file, failure_summary, run_generation
 
     options = options if options is not None else ExecutorOptions(workers=1)
     out_dir = Path(out_dir)
@@ -139,7 +128,7 @@ def generate_dataset(
         clean_partial(out_dir)
         write_pattern_files(out_dir, ctx.pattern)
     except OSError as exc:
-        from synth.dataset import DatasetError, os_error_message
+        from synth.dataset.writer import DatasetError, os_error_message
 
         raise DatasetError(os_error_message(exc, "prepare the dataset folder at", out_dir)) from exc
     done = existing_samples(out_dir)
@@ -150,7 +139,7 @@ def generate_dataset(
                             total=num, initial=num - len(todo))
     manifest = rebuild_manifest(out_dir, ctx.cfg)
     if report.fatal is not None:
-        from synth.dataset import SampleWriteError
+        from synth.dataset.writer import SampleWriteError
 
         raise SampleWriteError(f"{report.fatal.error.split(': ', 1)[-1]} (run stopped; "
                                f"{manifest['num_samples']} complete samples kept)", fatal=True)

@@ -29,7 +29,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="YAML", type=Path, default=None, help="dataset config (rig, render, camera)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help="config override, e.g. rig.resolution_scale=0.05")
     p.add_argument("--gc", metavar="KEY=VALUE", action="append", default=[], dest="gc_overrides",
-                   help="Gray-code option (synth.graycode.GraycodeConfig), e.g. phase_period_px=16, triangulation=projector, capture=ideal")
+                   help="Gray-code option (synth.studies.graycode.GraycodeConfig), e.g. phase_period_px=16, triangulation=projector, capture=ideal")
     p.add_argument("--sweep", metavar="KEY=V1,V2,...", action="append", default=[], dest="sweeps",
                    help="label-noise curve over albedo or a camera.sensor field (ambient_level, exposure_s, ...)")
     p.add_argument("--seed", type=int, default=None, help="render/sensor seed (default: the spec's seed)")
@@ -43,7 +43,7 @@ def gc_config(overrides: list[str]):
     from synth.config import parse_override
     from synth.config_base import validation_error_to_config_error
     from synth.errors import ConfigError
-    from synth.graycode import GraycodeConfig
+    from synth.studies.graycode import GraycodeConfig
 
     data: dict[str, Any] = {}
     for text in overrides:
@@ -59,16 +59,10 @@ def gc_config(overrides: list[str]):
 
 def run(args: argparse.Namespace) -> int:
     from synth.config import config_to_dict, load_config
-    from synth.dataset import GenerationContext
+    from synth.dataset.writer import GenerationContext
     from synth.errors import ConfigError
-    from synth.graycode import (
-        parse_sweep,
-        simulate_graycode,
-        sweep,
-        write_curve,
-        write_result,
-    )
-    from synth.scene_spec import load_scene
+    from synth.studies.graycode import parse_sweep, simulate_graycode, sweep, write_curve, write_result
+    from synth.scene.spec import load_scene
 
     cfg = load_config(args.config, args.overrides)
     gc = gc_config(args.gc_overrides)

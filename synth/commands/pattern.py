@@ -18,13 +18,7 @@ from pydantic import ValidationError
 
 from synth.config_base import validation_error_to_config_error
 from synth.errors import ConfigError
-from synth.pattern import (
-    PatternConfig,
-    PatternQuality,
-    make_pattern,
-    pattern_quality,
-    save_pattern,
-)
+from synth.rig.pattern import PatternConfig, PatternQuality, make_pattern, pattern_quality, save_pattern
 
 DEFAULT_WINDOW_PX = 11
 DEFAULT_MIN_DISP_PX = 0
@@ -129,7 +123,7 @@ def _histogram_chart(q: PatternQuality, width: int = 40) -> list[str]:
 
 
 def format_report(q: PatternQuality, cfg: PatternConfig) -> str:
-    """A readable text report of :func:`synth.pattern.pattern_quality`'s figures."""
+    """A readable text report of :func:`synth.rig.pattern.pattern_quality`'s figures."""
     ratio_txt = "inf (a bin is empty)" if math.isinf(q.hist_max_min_ratio) else (
         f"{q.hist_max_min_ratio:.3f}"
     )

@@ -24,7 +24,14 @@ import numpy as np
 from pydantic import ValidationError
 
 from synth.errors import ConfigError
-from synth.ppn import ENCODINGS, PHASE_DECODERS, PpnConfig, PpnResult, ppn, ppn_to_u8
+from synth.camera.ppn import (
+    ENCODINGS,
+    PHASE_DECODERS,
+    PpnConfig,
+    PpnResult,
+    ppn,
+    ppn_to_u8,
+)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:

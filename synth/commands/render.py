@@ -31,10 +31,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from synth.config import load_config
-    from synth.dataset import GenerationContext, render_and_develop, sample_meta, write_json, write_sample_files
+    from synth.dataset.writer import GenerationContext, render_and_develop, sample_meta, write_json, write_sample_files
     from synth.errors import ConfigError
-    from synth.ground_truth import require_passed
-    from synth.scene_spec import load_scene
+    from synth.render.ground_truth import require_passed
+    from synth.scene.spec import load_scene
 
     cfg = load_config(args.config, args.overrides)
     spec = load_scene(args.scene)

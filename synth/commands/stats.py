@@ -23,7 +23,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from synth.errors import ConfigError
-    from synth.scene_stats import dataset_scene_specs, format_statistics, scene_statistics
+    from synth.scene.stats import dataset_scene_specs, format_statistics, scene_statistics
 
     if not args.dataset.is_dir():
         raise ConfigError(f"dataset {str(args.dataset)!r} is not a folder")

@@ -57,7 +57,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from synth.sweep import load_grid, make_plan, open_source, parse_axis, plan_variants, sweep_dataset
+    from synth.dataset.sweep import (
+        load_grid,
+        make_plan,
+        open_source,
+        parse_axis,
+        plan_variants,
+        sweep_dataset,
+    )
 
     axes, settings = ([], {})
     if args.grid is not None:

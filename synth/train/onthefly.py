@@ -2,7 +2,7 @@
 
 ``proj{0,1}.exr`` / ``amb{0,1}.exr`` (written with ``export.write_linear_passes``) hold the
 QE-weighted radiance of the projector and ambient passes. :func:`develop_sample` runs the same
-:func:`synth.camera_pipeline.develop_pair` as ``synth generate`` on them, with the dataset's own
+:func:`synth.camera.pipeline.develop_pair` as ``synth generate`` on them, with the dataset's own
 config (``config.yaml`` of the root) in which the keys of ``ranges`` are replaced by values drawn
 uniformly from their ranges. Keys are full config paths, e.g. ``camera.sensor.exposure_s``,
 ``camera.sensor.dark_noise_e``, ``camera.isp.exposure_scale``, ``ppn.min_modulation``; ``camera.sensor.*``
@@ -106,9 +106,9 @@ def develop_sample(
     root: str | Path, folder: str | Path, cfg: OnTheFlyConfig, seed: int, epoch: int, index: int
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Left and right uint8 [H, W, 3] images of ``cfg.output`` and the drawn parameters."""
-    from synth.camera_pipeline import develop_pair, resolve_illuminant
+    from synth.camera.pipeline import develop_pair, resolve_illuminant
     from synth.io import read_exr
-    from synth.scene_spec import load_scene
+    from synth.scene.spec import load_scene
 
     folder = Path(folder)
     rng, noise_seed = item_rngs(seed, epoch, index)

@@ -1,7 +1,7 @@
 """Sample folders of a dataset root as the trainer sees them (numpy only, no torch).
 
 A *dataset root* is a folder with ``splits/{train,val,test}.txt`` and ``samples/NNNNNN/`` (see
-:mod:`synth.dataset`). A sweep writes one such root per variant (same layout, other images), so
+:mod:`synth.dataset.writer`). A sweep writes one such root per variant (same layout, other images), so
 everything here takes a list of roots; :func:`dataset_roots` expands a sweep folder into them.
 
 ``valid`` masks are built from named masks (:data:`MASK_NAMES`), combined with a logical AND:

@@ -168,7 +168,7 @@ def generate(cfg: StudyConfig, out: Path, num: int, seed: int, progress: bool) -
 
 def sweep(source: Path, out: Path, axes: dict[str, Sequence[Any]], workers: int | None, progress: bool) -> list[Path]:
     """``synth sweep`` of ``source`` over the grid ``axes`` -> the variant roots, in grid order."""
-    from synth.sweep import SWEEP_JSON, SweepAxis, make_plan, sweep_dataset
+    from synth.dataset.sweep import SWEEP_JSON, SweepAxis, make_plan, sweep_dataset
 
     plan = make_plan([SweepAxis(k, tuple(v)) for k, v in axes.items()])
     sweep_dataset(source, out, plan, resume=(out / SWEEP_JSON).is_file(), workers=workers or 1, progress=progress)

@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m synth.bench`` (``make bench``); sections in :mod:`synth.bench.run`."""

@@ -1,0 +1,535 @@
+"""Camera sensor: QE-weighted photon radiance passes -> electrons -> raw DN (EMVA 1288).
+
+The renderer writes, per camera, two linear passes (projector and ambient), float32 [H, W, 3]
+with channels (R, G, B) = ∫ L(λ) QE_k(λ) λ/(h c) dλ: the QE-weighted *photon radiance* in
+photons s^-1 m^-2 sr^-1 (L in W m^-2 sr^-1 nm^-1 at the pixel). The spectral crosstalk of the
+colour filter array (the overlap of the QE curves) is therefore already inside the passes; this
+module adds, in order,
+
+1. :func:`passes_to_electrons`: ``signal = projector_gain * P + ambient_level * A`` and the
+   conversion to mean electrons with the thin-lens etendue of one pixel (:func:`etendue_m2_sr`);
+2. :func:`apply_crosstalk`: an extra 3x3 channel mixing (linear in the response, so a sweep needs
+   no re-render);
+3. :func:`bayer_mosaic`: one channel per pixel after the colour filter layout;
+4. :func:`apply_spatial_crosstalk`: energy-preserving leakage to the 4-neighbours of the mosaic;
+5. :func:`electrons_to_dn`: the EMVA 1288 linear camera model (shot noise, PRNU/DSNU, dark
+   noise, saturation, gain, black level, quantisation).
+
+Crosstalk (steps 2 and 4) is applied to the *mean* electron count, before shot noise. This is
+exact and not an approximation: a random, independent redistribution of Poisson-distributed
+photo-electrons (thinning and superposition) yields again independent Poisson counts whose means
+are the redistributed means.
+
+:func:`simulate_raw` chains all steps. Temporal noise comes from the ``rng`` the caller passes
+(seeded from the sample seed and camera index); the fixed patterns (PRNU, DSNU) come from the
+camera ``serial`` only, so a camera keeps its pattern across frames and runs.
+
+Defaults are IMX249-like (Sony Pregius, 5.86 µm pixels, 1920x1200, 32.4 ke- full well, 7.2 e-
+temporal dark noise, 12-bit ADC).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+from collections.abc import Callable
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+from pydantic import Field, field_validator, model_validator
+
+from synth.config_base import StrictModel
+from synth.errors import ConfigError
+from synth.registry import Registry
+
+FloatArray = npt.NDArray[np.floating[Any]]
+F32Array = npt.NDArray[np.float32]
+U16Array = npt.NDArray[np.uint16]
+
+BayerPattern = Literal["RGGB", "BGGR", "GRBG", "GBRG"]
+
+#: Channel index (0=R, 1=G, 2=B) at the 2x2 positions ((0,0), (0,1), (1,0), (1,1)) of each
+#: Bayer layout; the layout name lists the colours of the first row, then the second row.
+BAYER_LAYOUTS: Registry[tuple[int, int, int, int]] = Registry("Bayer layout")
+BAYER_LAYOUTS.add("RGGB", (0, 1, 1, 2))
+BAYER_LAYOUTS.add("BGGR", (2, 1, 1, 0))
+BAYER_LAYOUTS.add("GRBG", (1, 0, 2, 1))
+BAYER_LAYOUTS.add("GBRG", (1, 2, 0, 1))
+
+# Defaults (IMX249-like). Full well 32,400 e-, σ_d 7.2 e-, 12 bit. The gain K maps the full well
+# onto the ADC range above the black level: K = (4095 - 16) / 32400 ≈ 0.1259 DN/e-.
+DEFAULT_SATURATION_E = 32_400.0
+DEFAULT_BLACK_LEVEL_DN = 16.0
+DEFAULT_GAIN_DN_PER_E = (4095.0 - DEFAULT_BLACK_LEVEL_DN) / DEFAULT_SATURATION_E
+
+
+class SensorConfig(StrictModel):
+    """Sensor stage: electron conversion, crosstalk, Bayer layout and the EMVA 1288 noise model.
+
+    The default exposure (10 ms) puts a white Lambertian plane at 1 m under the default rig's
+    projector at full drive (1.1 W optical over its 0.39 m² field at 1 m, throw ratio 1.2, the
+    primaries of ``spectra/projector_led_approx.csv``) at about a third of the full well in G
+    (photon radiance ≈ 7e17 photons s^-1 m^-2 sr^-1, ≈ 1.06e6 e-/s at f/4), so that objects at
+    the near end of the working range (0.5-0.6 m) stay below saturation. Use
+    :func:`exposure_for_fraction` to re-derive it for another projector.
+    """
+
+    # --- optics and electron conversion ---------------------------------------------------
+    exposure_s: float = Field(0.01, gt=0, description="Exposure (integration) time, s (the fixed one, or the cap of auto exposure).")
+    auto_exposure: bool = Field(
+        False,
+        description="Choose the exposure per frame from the linear passes, as a camera's auto exposure does: "
+        "the auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e, "
+        "capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.",
+    )
+    auto_exposure_percentile: float = Field(99.0, gt=0, le=100, description="Percentile of the pixel signal that is metered.")
+    auto_exposure_target: float = Field(0.8, gt=0, le=1, description="Metered signal as a fraction of saturation_e.")
+    f_number: float = Field(4.0, gt=0, description="Lens working f-number N (thin lens).")
+    pixel_pitch_um: float = Field(5.86, gt=0, description="Square pixel pitch, µm (IMX249).")
+    lens_transmittance: float = Field(
+        0.9, gt=0, le=1, description="Lens transmittance (unitless, spectrally flat)."
+    )
+    projector_gain: float = Field(
+        1.0, ge=0, description="Scale of the projector pass (projector power relative to render)."
+    )
+    ambient_level: float = Field(
+        1.0, ge=0, description="Scale of the ambient pass (ambient level relative to render)."
+    )
+    # --- crosstalk --------------------------------------------------------------------------
+    crosstalk: float | None = Field(
+        None,
+        ge=0,
+        lt=1.0 / 3.0,
+        description="Symmetric channel mixing c: each channel leaks c to each of the other two "
+        "(rows sum to 1). Mutually exclusive with crosstalk_matrix; None = no extra mixing.",
+    )
+    crosstalk_matrix: tuple[
+        tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
+    ] | None = Field(
+        None,
+        description="Full 3x3 channel mixing e_out = M e_in on (R, G, B) electrons (row = "
+        "output channel). Mutually exclusive with crosstalk.",
+    )
+    spatial_crosstalk: float = Field(
+        0.0,
+        ge=0,
+        lt=0.5,
+        description="Fraction of each mosaic pixel's electrons leaking to its 4-neighbours "
+        "(s/4 to each); energy-preserving.",
+    )
+    bayer_pattern: BayerPattern = Field("RGGB", description="Colour filter layout.")
+    # --- EMVA 1288 ---------------------------------------------------------------------------
+    saturation_e: float = Field(DEFAULT_SATURATION_E, gt=0, description="Saturation capacity, e-.")
+    dark_noise_e: float = Field(7.2, ge=0, description="Temporal dark noise σ_d, e- rms.")
+    dark_current_e_per_s: float = Field(
+        5.0, ge=0, description="Mean dark current, e-/s (shot noise applies to it)."
+    )
+    prnu_pct: float = Field(
+        0.5, ge=0, lt=100, description="Photo-response non-uniformity (gain), % rms."
+    )
+    dsnu_e: float = Field(1.0, ge=0, description="Dark-signal non-uniformity (offset), e- rms.")
+    gain_dn_per_e: float = Field(DEFAULT_GAIN_DN_PER_E, gt=0, description="System gain K, DN/e-.")
+    black_level_dn: float = Field(
+        DEFAULT_BLACK_LEVEL_DN,
+        ge=0,
+        description="Black level (offset) added before quantisation, DN.",
+    )
+    bit_depth: Literal[8, 10, 12] = Field(12, description="ADC bits; raw is clipped to 2^bits-1.")
+    shot_noise: Literal["poisson", "gaussian"] = Field(
+        "poisson",
+        description="Shot-noise sampler: exact Poisson, or the normal approximation N(μ, μ) "
+        "(about 5x faster; indistinguishable above ~100 e-).",
+    )
+    serial: int | str = Field(
+        0, description="Camera serial: the seed of the fixed patterns (PRNU, DSNU)."
+    )
+    noise: bool = Field(
+        True,
+        description="False disables every random term (shot, dark noise, PRNU, DSNU) for "
+        "noise-free studies; quantisation, saturation and mean dark current stay.",
+    )
+
+    @field_validator("crosstalk_matrix")
+    @classmethod
+    def _check_matrix(cls, v):  # noqa: ANN001, ANN206
+        if v is None:
+            return v
+        m = np.asarray(v, dtype=np.float64)
+        if not np.all(np.isfinite(m)):
+            raise ValueError("crosstalk_matrix must be finite")
+        if abs(np.linalg.det(m)) < 1e-9:
+            raise ValueError("crosstalk_matrix must be invertible (det ≈ 0)")
+        return v
+
+    @field_validator("serial")
+    @classmethod
+    def _check_serial(cls, v):  # noqa: ANN001, ANN206
+        if isinstance(v, int) and v < 0:
+            raise ValueError("serial must be >= 0 (or a string)")
+        return v
+
+    @model_validator(mode="after")
+    def _check_exclusive(self) -> "SensorConfig":
+        if self.crosstalk is not None and self.crosstalk_matrix is not None:
+            raise ValueError(
+                "crosstalk and crosstalk_matrix are mutually exclusive; set only one of them"
+            )
+        if self.black_level_dn >= 2**self.bit_depth - 1:
+            raise ValueError(
+                f"black_level_dn={self.black_level_dn} must be below the {self.bit_depth}-bit "
+                f"full scale {2**self.bit_depth - 1}"
+            )
+        return self
+
+    @property
+    def full_scale_dn(self) -> int:
+        """Largest raw value, 2^bits - 1, DN."""
+        return 2**self.bit_depth - 1
+
+
+# ------------------------------------------------------------------------------------------
+# Electrons
+# ------------------------------------------------------------------------------------------
+
+
+def etendue_m2_sr(cfg: SensorConfig) -> float:
+    """Etendue of one pixel, m² sr: ``A_pix * π / (4 N²) * τ_lens``.
+
+    Approximation: thin lens focused at infinity, on-axis (no cos⁴ fall-off, no vignetting), so
+    the image-side solid angle of the exit pupil is π/(4 N²) and irradiance E = L π τ/(4 N²).
+    For objects at 1 m and f ≈ 8-16 mm the magnification correction (1+m)² is < 3 %.
+
+    >>> round(etendue_m2_sr(SensorConfig()) * 1e12, 4)
+    1.5171
+    """
+    pixel_area_m2 = (cfg.pixel_pitch_um * 1e-6) ** 2
+    return pixel_area_m2 * math.pi / (4.0 * cfg.f_number**2) * cfg.lens_transmittance
+
+
+def _check_pass(name: str, a: npt.ArrayLike) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ConfigError(f"{name}: expected a [H, W, 3] pass, got shape {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise ConfigError(f"{name}: expected a float pass, got dtype {arr.dtype}")
+    if not np.isfinite(arr.sum(dtype=np.float64)):
+        raise ConfigError(f"{name}: the pass contains NaN or inf")
+    return arr
+
+
+def passes_to_electrons(
+    proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig
+) -> F32Array:
+    """Mean photo-electrons per pixel and channel.
+
+    Parameters
+    ----------
+    proj, amb
+        float [H, W, 3], QE-weighted photon radiance (R, G, B), photons s^-1 m^-2 sr^-1; either
+        may be None (treated as zero), not both.
+    cfg
+        Uses ``projector_gain``, ``ambient_level``, ``exposure_s`` and the etendue fields.
+
+    Returns
+    -------
+    float32 [H, W, 3], mean electrons ``(g_p P + g_a A) * etendue * exposure_s`` (no noise).
+    """
+    if proj is None and amb is None:
+        raise ConfigError("passes_to_electrons: give at least one of proj, amb")
+    scale = etendue_m2_sr(cfg) * cfg.exposure_s
+    out: np.ndarray | None = None
+    for name, a, g in (("proj", proj, cfg.projector_gain), ("amb", amb, cfg.ambient_level)):
+        if a is None:
+            continue
+        arr = _check_pass(name, a)
+        k = np.float32(g * scale)
+        if out is None:
+            out = arr.astype(np.float32, copy=True)
+            out *= k
+        else:
+            if arr.shape != out.shape:
+                raise ConfigError(f"proj and amb shapes differ: {out.shape} vs {arr.shape}")
+            out += k * arr.astype(np.float32, copy=False)
+    assert out is not None
+    return out
+
+
+def exposure_for_fraction(
+    signal_photon_radiance: float, cfg: SensorConfig, fraction: float = 0.6
+) -> float:
+    """Exposure (s) that puts a pixel of the given QE-weighted photon radiance (photons s^-1
+    m^-2 sr^-1, already scaled by the gains) at ``fraction`` of the saturation capacity."""
+    if not signal_photon_radiance > 0:
+        raise ConfigError("signal_photon_radiance must be > 0")
+    return fraction * cfg.saturation_e / (signal_photon_radiance * etendue_m2_sr(cfg))
+
+
+# ------------------------------------------------------------------------------------------
+# Crosstalk
+# ------------------------------------------------------------------------------------------
+
+
+def crosstalk_matrix(cfg: SensorConfig) -> np.ndarray:
+    """The 3x3 channel mixing M (float64, row = output channel) of a config.
+
+    The scalar knob gives M = (1 - 2c) I + c (1 1ᵀ - I): rows sum to 1, and the
+    phase-carrying (zero-mean) part of a three-step signal is only scaled by 1 - 3c, so the
+    decoded phase is unchanged.
+
+    >>> crosstalk_matrix(SensorConfig(crosstalk=0.1)).round(3).tolist()
+    [[0.8, 0.1, 0.1], [0.1, 0.8, 0.1], [0.1, 0.1, 0.8]]
+    """
+    if cfg.crosstalk_matrix is not None:
+        return np.asarray(cfg.crosstalk_matrix, dtype=np.float64)
+    c = 0.0 if cfg.crosstalk is None else float(cfg.crosstalk)
+    return (1.0 - 3.0 * c) * np.eye(3) + c * np.ones((3, 3))
+
+
+def apply_channel_matrix(rgb: FloatArray, m: npt.ArrayLike) -> np.ndarray:
+    """``out[..., i] = Σ_j m[i, j] rgb[..., j]`` for [H, W, 3] arrays, keeping a float dtype."""
+    m = np.asarray(m, dtype=np.float64)
+    dtype = rgb.dtype if np.issubdtype(rgb.dtype, np.floating) else np.float32
+    x = np.asarray(rgb, dtype=dtype)
+    h, w, _ = x.shape
+    # One BLAS call on a contiguous [H*W, 3] view is the fastest path for float32 and float64.
+    out = np.ascontiguousarray(x).reshape(-1, 3) @ m.T.astype(dtype)
+    return out.reshape(h, w, 3)
+
+
+def apply_crosstalk(e: FloatArray, cfg: SensorConfig) -> np.ndarray:
+    """Apply the extra 3x3 channel mixing of ``cfg`` to [H, W, 3] electrons (R, G, B).
+
+    Returns the input unchanged (same object) when the mixing is the identity.
+    """
+    m = crosstalk_matrix(cfg)
+    if np.array_equal(m, np.eye(3)):
+        return e
+    return apply_channel_matrix(e, m)
+
+
+def apply_spatial_crosstalk(mosaic_e: FloatArray, fraction: float) -> np.ndarray:
+    """Leak ``fraction`` of every pixel's electrons to its 4-neighbours (``fraction/4`` each).
+
+    Kernel [[0, s/4, 0], [s/4, 1-s, s/4], [0, s/4, 0]]; with edge-replicating borders
+    (``BORDER_REFLECT``) the total charge is preserved exactly (what leaks off the edge comes
+    back to the edge pixel).
+    """
+    if fraction == 0:
+        return mosaic_e
+    s = float(fraction)
+    k = np.array([[0, s / 4, 0], [s / 4, 1 - s, s / 4], [0, s / 4, 0]], dtype=np.float32)
+    src = np.ascontiguousarray(mosaic_e, dtype=np.float32)
+    return cv2.filter2D(src, -1, k, borderType=cv2.BORDER_REFLECT)
+
+
+# ------------------------------------------------------------------------------------------
+# Bayer
+# ------------------------------------------------------------------------------------------
+
+
+def bayer_channel_index(pattern: str, shape: tuple[int, int]) -> np.ndarray:
+    """uint8 [H, W] map of the colour channel (0=R, 1=G, 2=B) sampled at each pixel."""
+    layout = _layout(pattern)
+    h, w = shape
+    tile = np.array(layout, dtype=np.uint8).reshape(2, 2)
+    return np.tile(tile, ((h + 1) // 2, (w + 1) // 2))[:h, :w]
+
+
+def _layout(pattern: str) -> tuple[int, int, int, int]:
+    return BAYER_LAYOUTS.get_method(pattern, key="sensor.bayer_pattern")
+
+
+def bayer_mosaic(rgb_e: FloatArray, pattern: str = "RGGB") -> np.ndarray:
+    """Sample one channel per pixel after a Bayer colour filter layout.
+
+    Parameters
+    ----------
+    rgb_e
+        [H, W, 3] (R, G, B), any dtype (electrons in the sensor chain).
+    pattern
+        ``"RGGB"``, ``"BGGR"``, ``"GRBG"`` or ``"GBRG"``: the colours of the top-left 2x2 tile,
+        first row then second row.
+
+    Returns
+    -------
+    [H, W], same dtype as the input.
+
+    >>> x = np.zeros((2, 2, 3)); x[..., 0], x[..., 1], x[..., 2] = 1, 2, 3
+    >>> bayer_mosaic(x, "GRBG").tolist()
+    [[2.0, 1.0], [3.0, 2.0]]
+    """
+    layout = _layout(pattern)
+    if rgb_e.ndim != 3 or rgb_e.shape[2] != 3:
+        raise ConfigError(f"bayer_mosaic: expected [H, W, 3], got shape {rgb_e.shape}")
+    h, w, _ = rgb_e.shape
+    out = np.empty((h, w), dtype=rgb_e.dtype)
+    for k, (dy, dx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+        out[dy::2, dx::2] = rgb_e[dy::2, dx::2, layout[k]]
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# EMVA 1288
+# ------------------------------------------------------------------------------------------
+
+
+def _serial_seed(serial: int | str) -> int:
+    # A stable hash (Python's hash() of str is salted per process). The key keeps its round-one
+    # text ("synth.sensor"), so a camera serial keeps its fixed pattern across releases.
+    digest = hashlib.sha256(f"synth.sensor.fixed_pattern:{serial}".encode()).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_fixed_patterns(serial: int | str, shape: tuple[int, int]) -> tuple[F32Array, F32Array]:
+    rng = np.random.default_rng(_serial_seed(serial))
+    prnu = rng.standard_normal(shape, dtype=np.float32)
+    dsnu = rng.standard_normal(shape, dtype=np.float32)
+    prnu.setflags(write=False)
+    dsnu.setflags(write=False)
+    return prnu, dsnu
+
+
+def fixed_pattern_maps(
+    serial: int | str, shape: tuple[int, int], prnu_pct: float, dsnu_e: float
+) -> tuple[F32Array, F32Array]:
+    """The camera's fixed patterns: (PRNU gain map, DSNU offset map), float32 [H, W].
+
+    The gain map is ``1 + prnu_pct/100 * n1`` (unitless) and the offset map ``dsnu_e * n2``
+    (e-), with n1, n2 standard normal white noise drawn from a generator seeded by a stable
+    hash of ``serial`` only: the same serial gives the same maps in every frame and run.
+    """
+    n1, n2 = _unit_fixed_patterns(serial, (int(shape[0]), int(shape[1])))
+    return (1.0 + np.float32(prnu_pct / 100.0) * n1), np.float32(dsnu_e) * n2
+
+
+def _shot_poisson(mean_e: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    return rng.poisson(mean_e).astype(np.float32)
+
+
+def _shot_gaussian(mean_e: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    # N(μ, μ), kept non-negative; indistinguishable from Poisson above ~100 e-.
+    out = rng.standard_normal(mean_e.shape, dtype=np.float32)
+    out *= np.sqrt(mean_e)
+    out += mean_e
+    np.maximum(out, 0, out=out)
+    return out
+
+
+ShotNoiseFn = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+SHOT_NOISE_MODELS: Registry[ShotNoiseFn] = Registry("shot noise model")
+SHOT_NOISE_MODELS.add("poisson", _shot_poisson)
+SHOT_NOISE_MODELS.add("gaussian", _shot_gaussian)
+
+
+def electrons_to_dn(
+    mosaic_e: FloatArray, cfg: SensorConfig, rng: np.random.Generator | None
+) -> U16Array:
+    """EMVA 1288 linear camera model on a mosaic of mean photo-electrons.
+
+    In order: (1) shot noise (Poisson) on signal plus mean dark charge
+    ``dark_current_e_per_s * exposure_s``; (2) PRNU (multiplicative) and DSNU (additive, e-),
+    fixed patterns of ``cfg.serial``; (3) temporal dark noise N(0, σ_d²); (4) clip at
+    ``saturation_e``; (5) ``y = K e + black_level_dn``, rounded and clipped to
+    [0, 2^bits - 1].
+
+    Parameters
+    ----------
+    mosaic_e
+        float [H, W], mean photo-electrons per pixel (>= 0).
+    cfg
+        The sensor config.
+    rng
+        Source of the temporal noise; may be None only when ``cfg.noise`` is False.
+
+    Returns
+    -------
+    uint16 [H, W], raw DN.
+    """
+    if mosaic_e.ndim != 2:
+        raise ConfigError(f"electrons_to_dn: expected a [H, W] mosaic, got {mosaic_e.shape}")
+    mean = np.asarray(mosaic_e, dtype=np.float32)
+    dark_e = np.float32(cfg.dark_current_e_per_s * cfg.exposure_s)
+    if cfg.noise:
+        if rng is None:
+            raise ConfigError("electrons_to_dn: rng is required when noise is enabled")
+        mu = np.maximum(mean, 0) + dark_e if dark_e else np.maximum(mean, 0)
+        e = SHOT_NOISE_MODELS.get_method(cfg.shot_noise, key="sensor.shot_noise")(mu, rng)
+        if cfg.prnu_pct or cfg.dsnu_e:
+            gain_map, offset_map = fixed_pattern_maps(
+                cfg.serial, e.shape, cfg.prnu_pct, cfg.dsnu_e
+            )
+            e *= gain_map
+            e += offset_map
+        if cfg.dark_noise_e:
+            noise = rng.standard_normal(e.shape, dtype=np.float32)
+            noise *= np.float32(cfg.dark_noise_e)
+            e += noise
+    else:
+        e = mean + dark_e
+    np.minimum(e, np.float32(cfg.saturation_e), out=e)
+    e *= np.float32(cfg.gain_dn_per_e)
+    e += np.float32(cfg.black_level_dn)
+    np.rint(e, out=e)
+    np.clip(e, 0, cfg.full_scale_dn, out=e)
+    return e.astype(np.uint16)
+
+
+def simulate_raw(
+    proj: FloatArray | None,
+    amb: FloatArray | None,
+    cfg: SensorConfig,
+    rng: np.random.Generator | None,
+) -> tuple[U16Array, dict[str, Any]]:
+    """Linear passes -> raw Bayer DN for one camera and one frame.
+
+    Parameters
+    ----------
+    proj, amb
+        float [H, W, 3] QE-weighted photon radiance passes (see module docstring).
+    cfg
+        Sensor config.
+    rng
+        Temporal noise source (seed it from the sample seed and the camera index).
+
+    Returns
+    -------
+    (raw uint16 [H, W] DN, info) where ``info`` records the parameters for meta.json.
+    """
+    metered: dict[str, Any] = {}
+    if cfg.auto_exposure:
+        cfg, metered = auto_exposed(proj, amb, cfg)
+    e_rgb = passes_to_electrons(proj, amb, cfg)
+    e_rgb = apply_crosstalk(e_rgb, cfg)
+    mosaic = bayer_mosaic(e_rgb, cfg.bayer_pattern)
+    mosaic = apply_spatial_crosstalk(mosaic, cfg.spatial_crosstalk)
+    raw = electrons_to_dn(mosaic, cfg, rng)
+    info: dict[str, Any] = {
+        "stage": "sensor",
+        "model": "EMVA 1288 linear",
+        "config": cfg.model_dump(mode="json"),
+        "etendue_m2_sr": etendue_m2_sr(cfg),
+        "crosstalk_matrix": crosstalk_matrix(cfg).tolist(),
+        "full_scale_dn": cfg.full_scale_dn,
+        "mean_signal_e": float(mosaic.mean(dtype=np.float64)),
+        "saturated_fraction": float(np.count_nonzero(raw >= cfg.full_scale_dn) / raw.size),
+        "exposure_s_used": cfg.exposure_s,
+        **metered,
+    }
+    return raw, info
+
+
+def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig) -> tuple[SensorConfig, dict[str, Any]]:
+    """The config with the metered exposure: ``auto_exposure_percentile`` of the mean electron
+    rate (after the channel crosstalk) times the exposure equals ``auto_exposure_target`` of the
+    full well, capped at ``cfg.exposure_s``. A function of the passes only (no noise)."""
+    rate = apply_crosstalk(passes_to_electrons(proj, amb, cfg.model_copy(update={"exposure_s": 1.0})), cfg)
+    metered_rate = float(np.percentile(rate, cfg.auto_exposure_percentile))
+    t = cfg.exposure_s
+    if metered_rate > 0:
+        t = min(cfg.exposure_s, cfg.auto_exposure_target * cfg.saturation_e / metered_rate)
+    return cfg.model_copy(update={"exposure_s": t}), {"auto_exposure": {"metered_e_per_s": metered_rate, "exposure_s": t,
+                                                                         "cap_s": cfg.exposure_s}}

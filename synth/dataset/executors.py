@@ -1,0 +1,423 @@
+"""Executors: where the samples of ``synth generate`` render (one process, a local pool, Ray).
+
+A work unit is a :class:`WorkUnit` ``(index, seed)``: sample ``index`` is a pure function of the
+config and the seed (:func:`synth.dataset.writer.sample_seed`), so the units are idempotent and
+independent of the worker count and of the order in which they run. The same dataset comes out,
+byte for byte, with 1 or N workers, local or on Ray.
+
+Executors (registry :data:`EXECUTORS`, ``--executor``):
+
+``local`` (default)
+    ``--workers 1`` renders in this process (no pool). ``--workers N`` runs a process pool of N
+    workers started with ``spawn`` (Dr.Jit/LLVM state must never be forked), one Mitsuba per
+    process, each with ``drjit.set_thread_count(max(1, cores // N))`` before its first render
+    so N workers do not oversubscribe the machine.
+``ray``
+    One Ray task per sample (``num_cpus=1``, Dr.Jit with 1 thread). ``--address auto`` (or
+    ``ray://host:10001``) joins a running cluster; without ``--address`` a local Ray with
+    ``--workers`` CPUs is started and shut down again. Ray is an optional extra
+    (``pip install 'ray[default]'``), imported only here.
+
+Output on a cluster
+-------------------
+Every worker writes its sample into ``DIR/samples/.tmp-NNNNNN-<pid>`` and renames it to
+``DIR/samples/NNNNNN`` when complete; the driver rebuilds ``manifest.json`` and the split lists
+from the complete folders at the end. So ``--out`` can be any shared POSIX path that every node
+mounts at the same place (NFS, Lustre, CephFS, GPFS): a rename within one directory is atomic
+there, and two workers never write the same folder. ``synth`` must be installed (same version)
+on every node. For object storage (S3, GCS), generate to a node-local or shared disk and sync
+the finished folder afterwards (``fsspec``'s ``put(..., recursive=True)``, ``pyarrow.fs``
+``copy_files`` or ``aws s3 sync``); objects have no atomic rename, so do not write to a bucket
+mount directly.
+
+Failures
+--------
+A failed sample is retried ``--retries`` times (default 2), in the worker, and then recorded:
+its traceback goes to ``DIR/errors/NNNNNN.txt``, the run goes on, and the command exits 1 with a
+summary naming every failed sample; ``--resume`` renders just the missing ones. A worker that
+dies (OOM kill, segfault) counts as a failed attempt of the samples it held. Storage errors
+(disk full, read-only or permission denied) stop the run instead: the next sample would fail
+the same way.
+
+Test-only hook: ``SYNTH_TEST_FAIL_SAMPLES=1,5`` makes samples 1 and 5 raise
+:class:`synth.dataset.writer.InjectedFailure` (see :func:`synth.dataset.writer.injected_failure_hook`).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from synth.errors import ConfigError
+from synth.registry import Registry
+
+ERRORS_DIR = "errors"
+
+
+@dataclass(frozen=True)
+class WorkUnit:
+    """One sample to render: its index and seed (``sample_seed(cfg.seed, index)``)."""
+
+    index: int
+    seed: int
+
+
+@dataclass
+class SampleOutcome:
+    """What became of one work unit."""
+
+    index: int
+    ok: bool
+    attempts: int
+    record: dict[str, Any] | None = None
+    error: str | None = None  # one line: "ExceptionType: message"
+    traceback: str | None = None
+    fatal: bool = False  # a storage error: stop the run
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class ExecutorOptions:
+    workers: int = 1
+    retries: int = 2
+    address: str | None = None
+
+    @property
+    def threads_per_worker(self) -> int:
+        return max(1, available_cores() // max(1, self.workers))
+
+
+def available_cores() -> int:
+    """CPU cores this process may use (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+# --------------------------------------------------------------------------------------------
+# Worker side: the same function runs in-process, in a pool worker and in a Ray task
+# --------------------------------------------------------------------------------------------
+
+_CONTEXTS: dict[str, Any] = {}
+_THREADS_SET: list[int] = []
+
+
+def set_render_threads(threads: int) -> None:
+    """Dr.Jit's thread pool size for this process (before its first render)."""
+    if _THREADS_SET and _THREADS_SET[0] == threads:
+        return
+    import drjit
+
+    drjit.set_thread_count(int(threads))
+    _THREADS_SET[:] = [threads]
+
+
+def _context_for(cfg) -> Any:
+    import json
+
+    from synth.config import config_to_dict
+    from synth.dataset.writer import GenerationContext
+
+    key = json.dumps(config_to_dict(cfg), sort_keys=True)
+    ctx = _CONTEXTS.get(key)
+    if ctx is None:
+        _CONTEXTS.clear()
+        ctx = _CONTEXTS[key] = GenerationContext.build(cfg)
+    return ctx
+
+
+def run_unit(ctx_or_cfg, samples_dir: str | Path, unit: WorkUnit, retries: int) -> SampleOutcome:
+    """Render, check and write one sample, retrying up to ``retries`` times; never raises
+    (except ``KeyboardInterrupt``/``SystemExit``)."""
+    from synth.dataset.writer import GenerationContext, SampleWriteError, generate_sample, sample_seed
+
+    t0 = time.perf_counter()
+    attempts = 0
+    last: BaseException | None = None
+    tb = ""
+    while attempts <= retries:
+        attempts += 1
+        try:
+            ctx = ctx_or_cfg if isinstance(ctx_or_cfg, GenerationContext) else _context_for(ctx_or_cfg)
+            if sample_seed(ctx.cfg.seed, unit.index) != unit.seed:
+                raise ValueError(f"work unit {unit} does not match the config's seed {ctx.cfg.seed}")
+            record = generate_sample(ctx, unit.index, Path(samples_dir))
+            return SampleOutcome(unit.index, True, attempts, record=record, seconds=time.perf_counter() - t0)
+        except Exception as exc:  # noqa: BLE001 - one bad sample must never end the run
+            last = exc
+            tb = traceback.format_exc()
+            if isinstance(exc, SampleWriteError) and exc.fatal:
+                break
+    fatal = isinstance(last, SampleWriteError) and last.fatal
+    return SampleOutcome(unit.index, False, attempts, error=_one_line(last), traceback=tb, fatal=fatal,
+                         seconds=time.perf_counter() - t0)
+
+
+def _one_line(exc: BaseException | None) -> str:
+    if exc is None:
+        return "unknown error"
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _pool_init(threads: int) -> None:
+    _die_with_parent()
+    set_render_threads(threads)
+
+
+def _die_with_parent() -> None:
+    """Linux: a pool worker gets SIGKILL when the driver dies (kill -9 leaves no orphans)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
+def _pool_task(cfg, samples_dir: str, unit: WorkUnit, retries: int) -> SampleOutcome:
+    return run_unit(cfg, samples_dir, unit, retries)
+
+
+def _ray_task(cfg, samples_dir: str, unit: WorkUnit, retries: int, threads: int) -> SampleOutcome:
+    set_render_threads(threads)
+    return run_unit(cfg, samples_dir, unit, retries)
+
+
+def _died(unit: WorkUnit, attempts: int, what: str) -> SampleOutcome:
+    return SampleOutcome(unit.index, False, attempts, error=what,
+                         traceback=f"{what}\n(the worker process died; no Python traceback)\n")
+
+
+# --------------------------------------------------------------------------------------------
+# Executors
+# --------------------------------------------------------------------------------------------
+
+#: ``executor(ctx, samples_dir, units, options) -> iterator of SampleOutcome`` (any order).
+Executor = Callable[[Any, Path, list[WorkUnit], ExecutorOptions], Iterator[SampleOutcome]]
+EXECUTORS: Registry[Executor] = Registry("executor")
+
+
+@EXECUTORS.register("local")
+def local_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions) -> Iterator[SampleOutcome]:
+    """In this process for one worker, else a ``spawn`` process pool of ``opts.workers``."""
+    if opts.workers <= 1 or len(units) <= 1:
+        for unit in units:
+            yield run_unit(ctx, samples_dir, unit, opts.retries)
+        return
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    workers = min(opts.workers, len(units))
+    queue = list(reversed(units))
+    crashes: dict[int, int] = {}
+
+    def new_pool() -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_pool_init, initargs=(max(1, available_cores() // workers),))
+
+    pool = new_pool()
+    pending: dict[Any, WorkUnit] = {}
+    try:
+        while queue or pending:
+            while queue and len(pending) < 2 * workers:
+                unit = queue.pop()
+                pending[pool.submit(_pool_task, ctx.cfg, str(samples_dir), unit, opts.retries)] = unit
+            done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in done:
+                unit = pending.pop(fut)
+                try:
+                    yield fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    crashes[unit.index] = crashes.get(unit.index, 0) + 1
+                    if crashes[unit.index] > opts.retries:
+                        yield _died(unit, crashes[unit.index], "WorkerDied: a pool worker died while rendering it")
+                    else:
+                        queue.append(unit)
+            if broken:  # every other in-flight unit is lost with the pool: run them again
+                for fut, unit in pending.items():
+                    queue.append(unit)
+                pending.clear()
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = new_pool()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+@EXECUTORS.register("ray")
+def ray_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions) -> Iterator[SampleOutcome]:
+    """One Ray task per sample, on ``opts.address`` or a local Ray with ``opts.workers`` CPUs."""
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        if opts.address:
+            ray.init(address=opts.address, log_to_driver=False)
+        else:
+            _export_package_path()
+            ray.init(num_cpus=max(1, opts.workers), include_dashboard=False, log_to_driver=False,
+                     configure_logging=False)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        cfg_ref = ray.put(ctx.cfg)
+        window = 2 * max(1, opts.workers if not opts.address else int(ray.cluster_resources().get("CPU", 1)))
+        queue = list(reversed(units))
+        crashes: dict[int, int] = {}
+        pending: dict[Any, WorkUnit] = {}
+        try:
+            while queue or pending:
+                while queue and len(pending) < window:
+                    unit = queue.pop()
+                    pending[task.remote(cfg_ref, str(samples_dir), unit, opts.retries, 1)] = unit
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    unit = pending.pop(ref)
+                    try:
+                        yield ray.get(ref)
+                    except (ray.exceptions.WorkerCrashedError, ray.exceptions.RayTaskError,
+                            ray.exceptions.RaySystemError, ray.exceptions.ObjectLostError) as exc:
+                        crashes[unit.index] = crashes.get(unit.index, 0) + 1
+                        if crashes[unit.index] > opts.retries:
+                            yield _died(unit, crashes[unit.index], f"WorkerDied: {type(exc).__name__}")
+                        else:
+                            queue.append(unit)
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            "--executor ray: Ray is not installed; install the optional extra with "
+            "`pip install 'ray[default]'` (or use --executor local)"
+        ) from None
+    return ray
+
+
+def _export_package_path() -> None:
+    """Local Ray workers are fresh interpreters: make sure they import this same ``synth``."""
+    root = str(Path(__file__).resolve().parents[2])
+    parts = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if root not in parts:
+        os.environ["PYTHONPATH"] = os.pathsep.join([root, *parts])
+
+
+# --------------------------------------------------------------------------------------------
+# The driver
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class GenerationReport:
+    rendered: list[int] = field(default_factory=list)
+    failed: list[SampleOutcome] = field(default_factory=list)
+    fatal: SampleOutcome | None = None
+    elapsed_s: float = 0.0
+    manifest: dict[str, Any] = field(default_factory=dict)
+    todo: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed and self.fatal is None
+
+
+def error_file(out_dir: Path, index: int) -> Path:
+    return out_dir / ERRORS_DIR / f"{index:06d}.txt"
+
+
+def write_error_file(out_dir: Path, outcome: SampleOutcome, seed: int) -> Path:
+    path = error_file(out_dir, outcome.index)
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(
+        f"sample {outcome.index:06d} (seed {seed}) failed after {outcome.attempts} attempt(s)\n"
+        f"{outcome.error}\n\n{outcome.traceback or ''}",
+        encoding="utf-8",
+    )
+    return path
+
+
+def clear_error_file(out_dir: Path, index: int) -> None:
+    path = error_file(out_dir, index)
+    if path.exists():
+        path.unlink()
+    try:
+        path.parent.rmdir()  # only when empty
+    except OSError:
+        pass
+
+
+def run_generation(
+    ctx,
+    out_dir: Path,
+    indices: Iterable[int],
+    *,
+    executor: str = "local",
+    options: ExecutorOptions = ExecutorOptions(),
+    progress: bool = True,
+    total: int | None = None,
+    initial: int = 0,
+) -> GenerationReport:
+    """Render ``indices`` with ``executor``; records failures in ``out_dir/errors``.
+
+    The caller prepares ``out_dir`` and rebuilds the manifest afterwards.
+    """
+    from tqdm import tqdm
+
+    from synth.dataset.writer import SAMPLES_DIR, sample_seed
+
+    run = EXECUTORS.get_method(executor, key="--executor")
+    units = [WorkUnit(i, sample_seed(ctx.cfg.seed, i)) for i in indices]
+    report = GenerationReport(todo=len(units))
+    t0 = time.perf_counter()
+    bar = tqdm(total=total if total is not None else len(units), initial=initial, desc="samples", unit="sample",
+               disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+    stream = run(ctx, out_dir / SAMPLES_DIR, units, options)
+    try:
+        for outcome in stream:
+            if outcome.ok:
+                report.rendered.append(outcome.index)
+                clear_error_file(out_dir, outcome.index)
+                bar.update(1)
+            else:
+                write_error_file(out_dir, outcome, sample_seed(ctx.cfg.seed, outcome.index))
+                if outcome.fatal:
+                    report.fatal = outcome
+                    break
+                report.failed.append(outcome)
+                bar.set_postfix(failed=len(report.failed), refresh=True)
+    finally:
+        close = getattr(stream, "close", None)
+        if close is not None:
+            close()
+        bar.close()
+    report.elapsed_s = time.perf_counter() - t0
+    return report
+
+
+def failure_summary(report: GenerationReport, out_dir: Path, prog: str = "synth generate") -> str:
+    """The end-of-run summary on stderr: one line per failed sample and its error file."""
+    lines = []
+    if report.failed:
+        lines.append(f"{prog}: {len(report.failed)} of {report.todo} samples failed "
+                     f"(tracebacks in {out_dir / ERRORS_DIR}/); rerun with --resume to retry them:")
+        for o in sorted(report.failed, key=lambda o: o.index):
+            lines.append(f"  {o.index:06d} after {o.attempts} attempt(s): {o.error}  -> {error_file(out_dir, o.index)}")
+    return "\n".join(lines)

@@ -1,0 +1,760 @@
+"""Sweeps: render once, develop many.
+
+A sweep re-runs only the camera stages (sensor -> ISP -> PPN, :func:`synth.camera.pipeline.
+develop_pair`) over the linear passes a dataset stored (``proj{i}.exr``, ``amb{i}.exr``), once per
+*variant* (one set of parameter values). It never calls Mitsuba, and a variant equals, bit for
+bit, what ``synth generate`` writes with the variant's effective config and the same seeds
+(the noise streams come from each sample's ``seed`` in its meta.json).
+
+Output layout::
+
+    OUT/sweep.json                    the source, the axes and every variant (name, parameters)
+    OUT/v000/                         one complete dataset per variant:
+        dataset.json, config.yaml     the variant's effective config
+        manifest.json, splits/        rebuilt with :func:`synth.dataset.writer.rebuild_manifest`
+        pattern.png ...               links to (or copies of) the source's pattern files
+        samples/NNNNNN/               im*, raw*, ppn* (png + exr) and meta.json written anew;
+                                      every other file (disp*, depth*, masks, calib.txt,
+                                      normal*, proj*/amb*, scene.yaml) a relative symlink to the
+                                      source sample (``--copy-gt``: a copy)
+
+Each variant's ``meta.json`` is the source sample's meta with the camera section recomputed,
+``config`` replaced by the variant's full effective config and a ``sweep`` section holding the
+swept values (as given and as resolved to config paths).
+
+Sweep keys
+----------
+Short aliases map to config paths (:data:`SWEEP_ALIASES`); full paths work too and behave
+exactly like ``synth generate --set``:
+
+=====================  ==========================================================================
+``sensor.X``           ``camera.sensor.X`` (both cameras: the right copies the left unless the
+                       config sets ``camera.sensor_right``, which then gets X too)
+``sensor_right.X``     the right camera only (``camera.sensor_right``, first materialised as the
+                       effective right sensor: the left one with ``serial + 1``)
+``isp.X``              ``camera.isp.X`` (and ``camera.isp_right.X`` when set); ``isp_right.X``
+``ppn.X``              ``ppn.X``
+``ambient.level``      ``sensor.ambient_level``  (scale of the ambient pass)
+``projector.gain``     ``sensor.projector_gain`` (scale of the projector pass)
+``camera.*``           any camera key, e.g. ``camera.sensor.exposure_s``, ``camera.wb_illuminant``
+``export.write_raw``   / ``export.write_ppn``: which image files the variant writes
+=====================  ==========================================================================
+
+Knobs that change the geometry or the rendered spectra (``rig.*``, ``pattern.*``, ``scene.*``,
+``render.*``, ``seed``, the ambient illuminant) are refused with a :class:`ConfigError` that
+points at ``synth generate`` (exit code 2).
+
+Values
+------
+On the command line, ``--set KEY=V1,V2,...``: the values are split at top-level commas (not
+inside ``[]``, ``{}`` or quotes) and each is YAML-parsed, so ``0.05``, ``true``, ``null`` and
+``[1,0,0]`` work (``isp.wb_gains=[1,1,1],[2,1,1]`` is two values).
+
+Grid files (``--grid FILE``) are a YAML mapping of dotted sweep keys to lists of values, plus
+three optional settings::
+
+    mode: grid            # grid (default): every combination; random: `random` draws of them
+    random: 8             # number of variants drawn in random mode
+    seed: 0               # seed of the random draws (grid points without replacement)
+    sensor.crosstalk: [0.0, 0.05, 0.1]
+    isp.demosaic: [bilinear, ea]
+    isp.wb_gains: [[1, 1, 1], [2, 1, 1]]   # a list-valued knob: a list of lists
+    ambient.level: 2.0                     # a scalar: one value (held fixed)
+
+``--set`` axes are added to the file's (replacing an axis with the same key); ``--random K`` and
+``--seed S`` override the file's settings. Grid variants are ordered with the last key varying
+fastest; random variants are the drawn grid points in grid order.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+import synth
+from synth.config import (
+    CameraPipelineConfig,
+    GenerateConfig,
+    config_from_dict,
+    config_to_dict,
+    save_config,
+    set_path,
+)
+from synth.errors import ConfigError, SynthError
+
+SWEEP_FORMAT_VERSION = 1
+SWEEP_JSON = "sweep.json"
+
+#: Files of a sample folder that depend on the camera stages: written anew for every variant.
+#: Everything else in a source sample (except meta.json) is linked or copied.
+IMAGE_FILES = ("im{i}.png", "raw{i}.png", "ppn{i}.png", "ppn{i}.exr")
+#: Files at a dataset root that belong to the dataset itself (not linked into a variant).
+DATASET_OWN_FILES = ("dataset.json", "config.yaml", "manifest.json", SWEEP_JSON)
+
+GENERATE_HINT = (
+    "it changes the geometry or the rendered passes, which a sweep reuses; "
+    "render a new dataset with `synth generate --set {key}=...` instead"
+)
+
+#: Top-level config sections a sweep cannot change, and why.
+REFUSED_SECTIONS: dict[str, str] = {
+    "rig": GENERATE_HINT,
+    "pattern": GENERATE_HINT,
+    "scene": GENERATE_HINT,
+    "render": GENERATE_HINT,
+    "seed": "the seed picks the scenes and the noise; render a new dataset with `synth generate --seed ...`",
+    "schema_version": "the schema version is not a parameter",
+}
+
+#: export keys a sweep may change (the others shape the source dataset, not the images).
+SWEEPABLE_EXPORT_KEYS = ("write_raw", "write_ppn")
+
+Path_ = tuple[str, ...]
+
+
+class SweepError(SynthError):
+    """A sweep cannot run as asked (output folder in use, source sample unreadable, ...)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Keys: aliases -> config paths
+# --------------------------------------------------------------------------------------------
+
+
+def _get(data: Mapping[str, Any], path: Path_) -> Any:
+    cur: Any = data
+    for p in path:
+        if not isinstance(cur, Mapping) or p not in cur:
+            return None
+        cur = cur[p]
+    return cur
+
+
+def _set(data: dict[str, Any], path: Path_, value: Any, key: str) -> None:
+    """``data[path] = value``, creating missing sections (as ``synth generate --set`` does)."""
+    set_path(data, path, copy.deepcopy(value), f"sweep key {key}")
+
+
+def _materialise_right(data: dict[str, Any], stage: Literal["sensor", "isp"]) -> None:
+    """Make ``camera.<stage>_right`` explicit (the effective right camera) before changing it."""
+    cam = data.setdefault("camera", {})
+    if cam.get(f"{stage}_right") is not None:
+        return
+    try:
+        pipeline = CameraPipelineConfig.model_validate(cam)
+    except Exception:  # noqa: BLE001 - the full validation of the variant reports it with key paths
+        cam[f"{stage}_right"] = copy.deepcopy(cam.get(stage) or {})
+        return
+    right = pipeline.sensors()[1] if stage == "sensor" else pipeline.isps()[1]
+    cam[f"{stage}_right"] = right.model_dump(mode="json")
+
+
+def _both(stage: Literal["sensor", "isp"]) -> Callable[[str, dict[str, Any]], list[Path_]]:
+    def resolve(rest: str, data: dict[str, Any]) -> list[Path_]:
+        paths = [("camera", stage, *rest.split("."))]
+        if _get(data, ("camera", f"{stage}_right")) is not None:
+            paths.append(("camera", f"{stage}_right", *rest.split(".")))
+        return paths
+
+    return resolve
+
+
+def _right(stage: Literal["sensor", "isp"]) -> Callable[[str, dict[str, Any]], list[Path_]]:
+    def resolve(rest: str, data: dict[str, Any]) -> list[Path_]:
+        _materialise_right(data, stage)
+        return [("camera", f"{stage}_right", *rest.split("."))]
+
+    return resolve
+
+
+def _ppn(rest: str, data: dict[str, Any]) -> list[Path_]:
+    return [("ppn", *rest.split("."))]
+
+
+def _fixed(field_name: str, generate_what: str) -> Callable[[str, dict[str, Any]], list[Path_]]:
+    """``ambient.level`` / ``projector.gain``: one sensor scale; any other sub-key is refused."""
+
+    def resolve(rest: str, data: dict[str, Any]) -> list[Path_]:
+        if rest != field_name.split("_")[-1]:
+            raise ConfigError(
+                f"sweep key {generate_what}.{rest}: cannot be swept; only {generate_what}."
+                f"{field_name.split('_')[-1]} scales a stored pass. The {generate_what} "
+                f"{'spectrum and illuminant are' if generate_what == 'ambient' else 'optics and pattern are'} "
+                f"part of the render: use `synth generate`"
+            )
+        return _both("sensor")(field_name, data)
+
+    return resolve
+
+
+#: Short sweep key prefix -> ``fn(rest_of_key, config_data) -> config paths to set``. A
+#: resolver may make an implicit section explicit first (``sensor_right`` from ``sensor``).
+SWEEP_ALIASES: dict[str, Callable[[str, dict[str, Any]], list[Path_]]] = {
+    "sensor": _both("sensor"),
+    "sensor_right": _right("sensor"),
+    "isp": _both("isp"),
+    "isp_right": _right("isp"),
+    "ppn": _ppn,
+    "ambient": _fixed("ambient_level", "ambient"),
+    "projector": _fixed("projector_gain", "projector"),
+}
+
+
+def check_key(key: str) -> None:
+    """Refuse a sweep key that needs a re-render (or is unknown), before anything runs.
+
+    Raises
+    ------
+    ConfigError
+        Naming the key; for geometry/spectrum knobs the message says to use ``synth generate``.
+    """
+    parts = [p for p in key.split(".") if p]
+    if not parts:
+        raise ConfigError("sweep key '': empty key")
+    head = parts[0]
+    if head in REFUSED_SECTIONS:
+        raise ConfigError(f"sweep key {key}: cannot be swept; " + REFUSED_SECTIONS[head].format(key=key))
+    if head in ("ambient", "projector"):
+        SWEEP_ALIASES[head](".".join(parts[1:]), {})  # raises for anything but level/gain
+        return
+    if head in SWEEP_ALIASES or head in ("camera",):
+        if len(parts) < 2:
+            raise ConfigError(f"sweep key {key}: name a parameter, e.g. {head}.{_example(head)}")
+        return
+    if head == "export":
+        if len(parts) != 2 or parts[1] not in SWEEPABLE_EXPORT_KEYS:
+            raise ConfigError(
+                f"sweep key {key}: cannot be swept; of export, only {list(SWEEPABLE_EXPORT_KEYS)} change "
+                f"what a variant writes (the rest shape the source dataset: use `synth generate`)"
+            )
+        return
+    known = sorted([*SWEEP_ALIASES, "camera", "export", *REFUSED_SECTIONS])
+    close = difflib.get_close_matches(head, known, n=1, cutoff=0.5)
+    hint = f"; did you mean {close[0]!r}?" if close else f"; sweep keys start with one of {sorted([*SWEEP_ALIASES, 'camera', 'ppn', 'export'])}"
+    raise ConfigError(f"sweep key {key}: unknown section {head!r}{hint}")
+
+
+def _example(head: str) -> str:
+    return {"sensor": "crosstalk", "sensor_right": "crosstalk", "isp": "demosaic", "isp_right": "demosaic",
+            "ppn": "decoder", "camera": "sensor.exposure_s"}.get(head, "...")
+
+
+def resolve_key(key: str, data: dict[str, Any]) -> list[Path_]:
+    """The config paths a sweep key sets in ``data`` (may make ``*_right`` explicit in ``data``)."""
+    check_key(key)
+    parts = [p for p in key.split(".") if p]
+    resolver = SWEEP_ALIASES.get(parts[0])
+    if resolver is not None:
+        return resolver(".".join(parts[1:]), data)
+    return [tuple(parts)]
+
+
+# --------------------------------------------------------------------------------------------
+# Axes, plans, variants
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SweepAxis:
+    """One swept key and its values (plain YAML data)."""
+
+    key: str
+    values: tuple[Any, ...]
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """What to sweep: the axes, ``grid`` (every combination) or ``random`` (``num_random`` distinct
+    grid points drawn with ``seed``)."""
+
+    axes: tuple[SweepAxis, ...]
+    mode: Literal["grid", "random"] = "grid"
+    num_random: int | None = None
+    seed: int = 0
+
+    @property
+    def grid_size(self) -> int:
+        return math.prod(len(a.values) for a in self.axes)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One variant: its name, the swept values (key as given -> value), the config paths they set
+    and the full effective config."""
+
+    name: str
+    parameters: dict[str, Any]
+    resolved: dict[str, Any]
+    config: GenerateConfig = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "parameters": self.parameters, "resolved": self.resolved}
+
+
+def split_values(text: str) -> list[str]:
+    """Split ``"0,[1,0,0],'a,b'"`` at top-level commas -> ``["0", "[1,0,0]", "'a,b'"]``.
+
+    >>> split_values("0,0.05, 0.1")
+    ['0', '0.05', '0.1']
+    >>> split_values("[1,1,1],[2,1,1]")
+    ['[1,1,1]', '[2,1,1]']
+    """
+    out, cur, depth, quote = [], [], 0, ""
+    for ch in text:
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+            continue
+        cur.append(ch)
+    out.append("".join(cur).strip())
+    return out
+
+
+def parse_axis(text: str) -> SweepAxis:
+    """``"sensor.crosstalk=0,0.05"`` -> ``SweepAxis("sensor.crosstalk", (0, 0.05))``; values YAML."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=V1,V2,..., e.g. sensor.crosstalk=0,0.05,0.1")
+    key, value_text = (s.strip() for s in text.split("=", 1))
+    pieces = split_values(value_text)
+    if any(p == "" for p in pieces):
+        raise ConfigError(f"--set {key}: empty value in {value_text!r}")
+    values = []
+    for p in pieces:
+        try:
+            values.append(yaml.safe_load(p))
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {key}: value {p!r} is not valid YAML ({exc})") from None
+    check_key(key)
+    return SweepAxis(key, tuple(values))
+
+
+GRID_SETTINGS = ("mode", "random", "seed")
+
+
+def load_grid(path: str | Path) -> tuple[list[SweepAxis], dict[str, Any]]:
+    """Read a grid file: (axes, settings with ``mode`` / ``random`` / ``seed`` when present)."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read grid {str(p)!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict) or not data:
+        raise ConfigError(f"{p}: a grid file is a mapping of sweep keys to lists of values (see `synth sweep --help`)")
+    settings = {k: data[k] for k in GRID_SETTINGS if k in data}
+    axes = []
+    for key, values in data.items():
+        if key in GRID_SETTINGS:
+            continue
+        if isinstance(values, dict):
+            raise ConfigError(f"{p}: {key}: write dotted keys (e.g. {key}.{next(iter(values), 'x')}: [..]), not nested sections")
+        vals = tuple(values) if isinstance(values, list) else (values,)
+        if not vals:
+            raise ConfigError(f"{p}: {key}: empty list of values")
+        try:
+            check_key(str(key))
+        except ConfigError as exc:
+            raise ConfigError(f"{p}: {exc}") from None
+        axes.append(SweepAxis(str(key), vals))
+    return axes, settings
+
+
+def make_plan(
+    axes: Sequence[SweepAxis],
+    *,
+    mode: str | None = None,
+    num_random: int | None = None,
+    seed: int | None = None,
+    settings: Mapping[str, Any] | None = None,
+) -> SweepPlan:
+    """Merge explicit arguments over grid-file ``settings`` and validate them."""
+    settings = dict(settings or {})
+    if num_random is not None:
+        mode = mode or "random"
+    mode = mode or settings.get("mode", "random" if "random" in settings else "grid")
+    if mode not in ("grid", "random"):
+        raise ConfigError(f"mode: must be 'grid' or 'random', got {mode!r}")
+    k = num_random if num_random is not None else settings.get("random")
+    s = seed if seed is not None else settings.get("seed", 0)
+    if not isinstance(s, int) or isinstance(s, bool) or s < 0:
+        raise ConfigError(f"seed: must be an integer >= 0, got {s!r}")
+    keys = [a.key for a in axes]
+    dup = sorted({x for x in keys if keys.count(x) > 1})
+    if dup:
+        raise ConfigError(f"sweep keys given twice: {dup}")
+    if not axes:
+        raise ConfigError("nothing to sweep: give --set KEY=V1,V2,... or --grid FILE")
+    plan = SweepPlan(tuple(axes), mode, None, s)  # type: ignore[arg-type]
+    if mode == "random":
+        if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+            raise ConfigError(f"random: the number of variants must be an integer >= 1, got {k!r}")
+        if k > plan.grid_size:
+            raise ConfigError(f"random: {k} variants asked, but the grid has only {plan.grid_size} points")
+        plan = SweepPlan(tuple(axes), "random", k, s)
+    return plan
+
+
+def grid_points(plan: SweepPlan) -> list[dict[str, Any]]:
+    """The parameter sets of a plan: every combination (last axis fastest), or the ``num_random``
+    distinct combinations drawn with ``plan.seed``, in grid order."""
+    sizes = [len(a.values) for a in plan.axes]
+    if plan.mode == "grid":
+        flat: Iterable[int] = range(plan.grid_size)
+    else:
+        rng = np.random.default_rng(np.random.SeedSequence([int(plan.seed), 0x5EE9]))
+        flat = sorted(int(i) for i in rng.choice(plan.grid_size, size=plan.num_random, replace=False))
+    points = []
+    for f in flat:
+        idx = np.unravel_index(f, sizes)
+        points.append({a.key: a.values[int(i)] for a, i in zip(plan.axes, idx)})
+    return points
+
+
+def variant_config(base: GenerateConfig, parameters: Mapping[str, Any], source: str = "") -> tuple[GenerateConfig, dict[str, Any]]:
+    """The effective config of one variant and the config paths its values set.
+
+    Raises
+    ------
+    ConfigError
+        A refused or unknown key, or an invalid value (the message names the key path).
+    """
+    data = config_to_dict(base)
+    resolved: dict[str, Any] = {}
+    for key, value in parameters.items():
+        for path in resolve_key(key, data):
+            _set(data, path, value, key)
+            resolved[".".join(path)] = value
+    return config_from_dict(data, source), resolved
+
+
+def plan_variants(base: GenerateConfig, plan: SweepPlan) -> list[Variant]:
+    """Every variant of ``plan`` over ``base``, each config validated (nothing written)."""
+    points = grid_points(plan)
+    width = max(3, len(str(len(points) - 1)))
+    out = []
+    for n, params in enumerate(points):
+        name = f"v{n:0{width}d}"
+        label = ", ".join(f"{k}={v!r}" for k, v in params.items())
+        cfg, resolved = variant_config(base, params, f"variant {name} ({label})")
+        out.append(Variant(name, params, resolved, cfg))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Source datasets
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SourceDataset:
+    """A dataset folder to sweep: its config and complete samples (index -> folder)."""
+
+    root: Path
+    config: GenerateConfig
+    samples: dict[int, Path]
+
+
+def open_source(root: str | Path) -> SourceDataset:
+    """Open a dataset written by ``synth generate`` (or by a sweep) and check it can be swept.
+
+    Raises
+    ------
+    ConfigError
+        Not a dataset, no samples, or samples without linear passes
+        (``export.write_linear_passes=false``).
+    """
+    from synth.dataset.writer import existing_samples
+
+    root = Path(root)
+    ds = root / "dataset.json"
+    if not ds.is_file():
+        raise ConfigError(f"{root}: not a synth dataset (no dataset.json); make one with `synth generate`")
+    try:
+        cfg = config_from_dict(json.loads(ds.read_text(encoding="utf-8"))["config"], str(ds))
+    except (json.JSONDecodeError, KeyError) as exc:
+        raise ConfigError(f"{ds}: unreadable ({exc})") from None
+    samples = existing_samples(root)
+    if not samples:
+        raise ConfigError(f"{root}: the dataset has no complete samples to sweep")
+    if not cfg.export.write_linear_passes:
+        raise ConfigError(
+            f"{root} was generated with export.write_linear_passes=false: it has no linear passes "
+            f"(proj*.exr / amb*.exr) to re-develop; regenerate it with `synth generate` and "
+            f"export.write_linear_passes=true"
+        )
+    for index, folder in samples.items():
+        missing = [f"{k}{i}.exr" for k in ("proj", "amb") for i in (0, 1) if not (folder / f"{k}{i}.exr").is_file()]
+        if missing:
+            raise ConfigError(f"{folder}: linear passes {missing} are missing, so this sample cannot be swept")
+    return SourceDataset(root, cfg, samples)
+
+
+@dataclass(frozen=True)
+class SampleInputs:
+    """What a variant needs from one source sample (read once, shared by every variant)."""
+
+    folder: Path
+    index: int
+    seed: int
+    illuminant_ambient: str
+    meta: dict[str, Any]
+    projector: tuple[np.ndarray, np.ndarray]
+    ambient: tuple[np.ndarray, np.ndarray]
+
+
+def read_sample_inputs(folder: Path) -> SampleInputs:
+    """The linear passes (float32 [H, W, 3], photons s^-1 m^-2 sr^-1), seed and ambient
+    illuminant of one sample folder."""
+    from synth.io import read_exr
+    from synth.scene.spec import load_scene
+
+    meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
+    spec = load_scene(folder / "scene.yaml")
+    passes = {}
+    for k in ("proj", "amb"):
+        for i in (0, 1):
+            a = read_exr(folder / f"{k}{i}.exr")["RGB"]
+            passes[k, i] = np.ascontiguousarray(a, dtype=np.float32)
+    return SampleInputs(
+        folder, int(meta["index"]), int(meta["seed"]), spec.ambient.illuminant, meta,
+        (passes["proj", 0], passes["proj", 1]), (passes["amb", 0], passes["amb", 1]),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Writing variants
+# --------------------------------------------------------------------------------------------
+
+
+def image_file_names() -> set[str]:
+    return {f.format(i=i) for f in IMAGE_FILES for i in (0, 1)} | {"meta.json"}
+
+
+def link_or_copy(src: Path, dst: Path, copy_files: bool) -> None:
+    """``dst`` -> ``src`` as a relative symlink to the real file (or a copy with ``copy_files``)."""
+    real = src.resolve()
+    if copy_files:
+        shutil.copy2(real, dst)
+    else:
+        os.symlink(os.path.relpath(real, dst.parent.resolve()), dst)
+
+
+def develop_variant_sample(
+    inputs: SampleInputs, variant: Variant, samples_dir: Path, *, copy_gt: bool = False
+) -> dict[str, Any]:
+    """Develop one source sample with one variant's config and write it atomically into
+    ``samples_dir/NNNNNN`` (images new, GT linked or copied, meta.json last); returns timings."""
+    from synth.camera.pipeline import develop_pair, resolve_illuminant
+    from synth.dataset.writer import image_meta, sample_name, write_images, write_json
+
+    t0 = time.perf_counter()
+    cfg = variant.config
+    cam = cfg.camera
+    illum = resolve_illuminant(cam.wb_illuminant, inputs.illuminant_ambient)
+    images = develop_pair(inputs.projector, inputs.ambient, cam.sensors(), cam.isps(), cfg.ppn, illum, inputs.seed)
+    t1 = time.perf_counter()
+    final = samples_dir / sample_name(inputs.index)
+    tmp = samples_dir / f".tmp-{final.name}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    try:
+        write_images(tmp, images, cfg.export.write_raw, cfg.export.write_ppn)
+        t2 = time.perf_counter()
+        skip = image_file_names()
+        for src in sorted(inputs.folder.iterdir()):
+            if src.name not in skip and src.is_file():
+                link_or_copy(src, tmp / src.name, copy_gt)
+        timing = {"camera_pipeline_s": t1 - t0, "write_s": t2 - t1, "total_s": time.perf_counter() - t0}
+        meta = dict(inputs.meta)
+        meta.update(image_meta(images, cfg))
+        meta["config"] = config_to_dict(cfg)
+        meta["timing_s"] = timing
+        meta["sweep"] = {
+            "variant": variant.name,
+            "parameters": variant.parameters,
+            "resolved": variant.resolved,
+            "source_sample": str(inputs.folder.resolve()),
+            "source_timing_s": inputs.meta.get("timing_s"),
+            "synth_version": synth.__version__,
+            "note": "images re-developed from the source's linear passes; versions are the source render's",
+        }
+        write_json(tmp / "meta.json", meta)
+        if final.exists():
+            raise SweepError(f"{final} appeared while this variant sample was being written (two sweeps on one output?)")
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return timing
+
+
+def prepare_variant_dataset(out: Path, source: SourceDataset, variant: Variant, copy_gt: bool) -> None:
+    """A variant's dataset root: dataset.json, config.yaml and the source's pattern files."""
+    from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, SAMPLES_DIR, write_json
+
+    (out / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
+    write_json(out / "dataset.json", {
+        "format_version": FORMAT_VERSION,
+        "synth_version": synth.__version__,
+        "config": config_to_dict(variant.config),
+        "sample_files": SAMPLE_FILES,
+        "sweep": {**variant.as_dict(), "source_dataset": str(source.root.resolve())},
+    })
+    save_config(variant.config, out / "config.yaml")
+    for src in sorted(source.root.iterdir()):
+        dst = out / src.name
+        if src.is_file() and src.name not in DATASET_OWN_FILES and not dst.exists():
+            link_or_copy(src, dst, copy_gt)
+
+
+def _sweep_record(source: SourceDataset, plan: SweepPlan, variants: Sequence[Variant]) -> dict[str, Any]:
+    return {
+        "format_version": SWEEP_FORMAT_VERSION,
+        "synth_version": synth.__version__,
+        "source": str(source.root.resolve()),
+        "mode": plan.mode,
+        "random": plan.num_random,
+        "seed": plan.seed,
+        "axes": {a.key: list(a.values) for a in plan.axes},
+        "samples": sorted(source.samples),
+        "variants": [v.as_dict() for v in variants],
+    }
+
+
+def prepare_sweep_output(out: Path, record: dict[str, Any], resume: bool) -> None:
+    """Create the sweep folder (or re-open it with ``resume`` when it holds the same plan)."""
+    out.mkdir(parents=True, exist_ok=True)
+    sj = out / SWEEP_JSON
+    if sj.exists():
+        if not resume:
+            raise SweepError(f"{out} already holds a sweep; use --resume to finish it or choose another --out")
+        old = json.loads(sj.read_text(encoding="utf-8"))
+        keys = ("source", "mode", "random", "seed", "axes", "variants")
+        if any(old.get(k) != json.loads(json.dumps(record[k])) for k in keys):
+            raise SweepError(f"{out} holds another sweep (other source or parameters); --resume needs the same plan")
+    elif any(out.iterdir()):
+        raise SweepError(f"{out} is not empty and holds no sweep; choose an empty or new --out")
+    from synth.dataset.writer import write_json
+
+    write_json(sj, record)
+
+
+@dataclass
+class SweepSummary:
+    num_variants: int
+    num_samples: int
+    developed: int
+    elapsed_s: float
+    out_dir: Path
+
+    @property
+    def seconds_per_variant_sample(self) -> float:
+        return self.elapsed_s / self.developed if self.developed else float("nan")
+
+    def __str__(self) -> str:
+        return (
+            f"done: {self.num_variants} variants x {self.num_samples} samples in {self.out_dir} "
+            f"({self.developed} developed now, {self.seconds_per_variant_sample:.3f} s per variant-sample, "
+            f"{self.elapsed_s:.1f} s in all; Mitsuba not used)"
+        )
+
+
+def _sweep_one_sample(folder: Path, jobs: Sequence[tuple[Variant, Path]], copy_gt: bool) -> int:
+    """Read one source sample once and develop it for every (variant, samples_dir) job."""
+    inputs = read_sample_inputs(folder)
+    for variant, samples_dir in jobs:
+        develop_variant_sample(inputs, variant, samples_dir, copy_gt=copy_gt)
+    return len(jobs)
+
+
+def sweep_dataset(
+    source_dir: str | Path,
+    out_dir: str | Path,
+    plan: SweepPlan,
+    *,
+    copy_gt: bool = False,
+    resume: bool = False,
+    workers: int = 1,
+    progress: bool = True,
+) -> SweepSummary:
+    """Develop every sample of ``source_dir`` for every variant of ``plan`` into ``out_dir``.
+
+    Every variant config is validated before anything is written. Samples are read once and
+    developed for all variants (variants x samples work items). Never calls Mitsuba.
+
+    Parameters
+    ----------
+    copy_gt
+        Copy the GT files instead of linking them (relative symlinks by default).
+    resume
+        Finish an interrupted sweep in ``out_dir`` (same plan); complete variant samples are kept.
+    workers
+        Processes; 1 = in this process. Each worker takes whole source samples.
+    """
+    from tqdm import tqdm
+
+    from synth.dataset.writer import SAMPLES_DIR, clean_partial, existing_samples, rebuild_manifest
+
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    source = open_source(source_dir)
+    variants = plan_variants(source.config, plan)  # validates every variant up front
+    out = Path(out_dir)
+    prepare_sweep_output(out, _sweep_record(source, plan, variants), resume)
+    done: dict[str, set[int]] = {}
+    for v in variants:
+        vdir = out / v.name
+        prepare_variant_dataset(vdir, source, v, copy_gt)
+        clean_partial(vdir)
+        done[v.name] = set(existing_samples(vdir))
+    work = []  # (source folder, [(variant, samples dir)]) per sample
+    for index, folder in sorted(source.samples.items()):
+        jobs = [(v, out / v.name / SAMPLES_DIR) for v in variants if index not in done[v.name]]
+        if jobs:
+            work.append((folder, jobs))
+    total = len(variants) * len(source.samples)
+    todo = sum(len(j) for _, j in work)
+    t0 = time.perf_counter()
+    with tqdm(total=total, initial=total - todo, desc="variant samples", unit="pair", disable=not progress,
+              file=sys.stderr) as bar:
+        if workers == 1:
+            for folder, jobs in work:
+                inputs = read_sample_inputs(folder)
+                for variant, samples_dir in jobs:
+                    develop_variant_sample(inputs, variant, samples_dir, copy_gt=copy_gt)
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+                futures = [ex.submit(_sweep_one_sample, folder, jobs, copy_gt) for folder, jobs in work]
+                for fut in as_completed(futures):
+                    bar.update(fut.result())
+    elapsed = time.perf_counter() - t0
+    for v in variants:
+        rebuild_manifest(out / v.name, v.config)
+    return SweepSummary(len(variants), len(source.samples), todo, elapsed, out)

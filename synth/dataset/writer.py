@@ -1,0 +1,517 @@
+"""Datasets on disk: sample folders written atomically, the manifest, splits and resume.
+
+Layout (Middlebury-2014 names inside each sample, drop-in for IGEV / RAFT-Stereo)::
+
+    DIR/dataset.json             format version, synth version, the resolved config
+    DIR/config.yaml              the resolved config (re-run with ``synth generate --config``)
+    DIR/pattern.png ...          the projected pattern and its exact phase (float32)
+    DIR/manifest.json            rebuilt from the sample folders
+    DIR/splits/{train,val,test}.txt   "left right disp" paths relative to DIR
+    DIR/samples/NNNNNN/          one folder per sample (see :data:`SAMPLE_FILES`)
+
+A sample is rendered into ``samples/.tmp-NNNNNN-<pid>`` and renamed to ``samples/NNNNNN`` only
+when every file is written, so a killed run never leaves a half sample that looks complete. The
+JSON files (``dataset.json``, ``manifest.json``, ``meta.json``) are themselves written to a
+temporary name and renamed. A write that fails (disk full, permission denied) raises
+:class:`SampleWriteError` naming the file, after removing the partial folder; completed samples
+are never touched.
+
+Test-only hook: the environment variable ``SYNTH_TEST_FAIL_SAMPLES`` (comma-separated sample
+indices, e.g. ``1,5``) makes :func:`generate_sample` raise :class:`InjectedFailure` for those
+samples after rendering, inside the temporary folder. It exists for the reliability tests
+(retries, error files, ``--resume``); never set it in production.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import math
+import os
+import platform
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import synth
+from synth.camera.pipeline import CameraImages, develop_pair, resolve_illuminant
+from synth.config import GenerateConfig, config_to_dict, save_config
+from synth.errors import ConfigError, SynthError
+from synth.render.ground_truth import check_left_disparity, require_passed
+from synth.io import (
+    write_calib,
+    write_exr,
+    write_mask_png,
+    write_pfm,
+    write_png_u8,
+    write_png_u16,
+)
+from synth.render.compile import SpectralInputs
+from synth.rig.pattern import Pattern, make_pattern, save_pattern
+from synth.render.passes import RenderedSample, render_sample
+from synth.rig.geometry import StereoRig, build_rig
+from synth.scene.sampler import sample_scene
+from synth.scene.spec import SceneSpec, load_scene, save_scene
+from synth.scene.stats import scene_statistics
+
+FORMAT_VERSION = 1
+SAMPLES_DIR = "samples"
+SPLITS = ("train", "val", "test")
+
+#: What each sample folder holds (``*`` marks optional files, see ``export`` in the config).
+SAMPLE_FILES = {
+    "im0.png, im1.png": "8-bit RGB images (sensor + ISP)",
+    "disp0.pfm, disp1.pfm": "float32 disparity, little endian, rows bottom-to-top, +inf = no GT",
+    "depth0.exr, depth1.exr": "z-depth in metres (channel Z), +inf = no surface",
+    "mask0nocc.png, mask1nocc.png": "255 = seen by the other camera (non-occluded)",
+    "mask0lit.png, mask1lit.png": "255 = inside the projector frustum and unshadowed",
+    "calib.txt": "Middlebury 2014 calibration",
+    "meta.json": "every parameter, seeds, versions, timing and the GT check figure",
+    "scene.yaml": "the scene spec (re-render with `synth render`)",
+    "normal0.exr, normal1.exr*": "unit shading normals in the rig frame",
+    "proj0.exr, amb0.exr, proj1.exr, amb1.exr*": "linear passes (channels R, G, B), photons/s/m^2/sr",
+    "raw0.png, raw1.png*": "16-bit Bayer mosaic in DN",
+    "ppn0.png, ppn1.png, ppn0.exr, ppn1.exr*": "phase pre-normalization (8-bit encoding; float phase + modulation)",
+}
+
+
+class DatasetError(SynthError):
+    """The output folder cannot be used as asked (exists, other config, ...)."""
+
+
+#: errno values of a storage that refuses every further write: the run stops on them.
+FATAL_ERRNOS = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None), errno.EROFS, errno.EACCES,
+                                     errno.EPERM) if e is not None)
+
+
+class SampleWriteError(DatasetError):
+    """A sample folder could not be written (disk full, permission denied, ...).
+
+    ``fatal`` is True for errors that every later sample would hit too (see :data:`FATAL_ERRNOS`).
+    """
+
+    def __init__(self, message: str, fatal: bool) -> None:
+        super().__init__(message)
+        self.fatal = fatal
+
+    def __reduce__(self):  # picklable across process pools and Ray
+        return (type(self), (str(self), self.fatal))
+
+
+def os_error_message(exc: OSError, what: str, fallback_path: Path | str) -> str:
+    """``"cannot write /x/im0.png: No space left on device (ENOSPC)"`` plus a hint."""
+    path = exc.filename if exc.filename else fallback_path
+    code = errno.errorcode.get(exc.errno, "") if exc.errno is not None else ""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    msg = f"cannot {what} {os.fspath(path)}: {reason}" + (f" ({code})" if code else "")
+    if exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1)):
+        msg += "; the disk is full: free space, then rerun with --resume"
+    elif exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS) or isinstance(exc, PermissionError):
+        msg += "; check the permissions of the output folder (or choose another --out), then rerun with --resume"
+    return msg
+
+
+class InjectedFailure(RuntimeError):
+    """Raised by the test-only ``SYNTH_TEST_FAIL_SAMPLES`` hook (see the module docstring)."""
+
+
+TEST_FAIL_SAMPLES_ENV = "SYNTH_TEST_FAIL_SAMPLES"
+
+
+def injected_failure_hook(index: int) -> None:
+    """Test-only: raise :class:`InjectedFailure` if ``index`` is in ``$SYNTH_TEST_FAIL_SAMPLES``."""
+    spec = os.environ.get(TEST_FAIL_SAMPLES_ENV, "").strip()
+    if spec and str(index) in {t.strip() for t in spec.split(",")}:
+        raise InjectedFailure(f"sample {sample_name(index)}: failure injected by ${TEST_FAIL_SAMPLES_ENV} (test hook)")
+
+
+def sample_seed(dataset_seed: int, index: int) -> int:
+    """Seed of sample ``index``: independent of the worker count and order."""
+    return int(np.random.SeedSequence([int(dataset_seed), int(index)]).generate_state(1, dtype=np.uint64)[0] >> 1)
+
+
+def sample_name(index: int) -> str:
+    return f"{index:06d}"
+
+
+def split_of(dataset_seed: int, index: int, ratios: tuple[int, int, int] = (6, 2, 2)) -> str:
+    """Split of a sample: exactly ``ratios`` in every block of ``sum(ratios)`` consecutive
+    indices (a seeded permutation per block), so the split of a sample never depends on N."""
+    block = sum(ratios)
+    perm = np.random.default_rng(np.random.SeedSequence([int(dataset_seed), 7, index // block])).permutation(block)
+    pos = int(perm[index % block])
+    bounds = np.cumsum(ratios)
+    return SPLITS[int(np.searchsorted(bounds, pos, side="right"))]
+
+
+@dataclass(frozen=True)
+class GenerationContext:
+    """Everything shared by the samples of one dataset (built once per process)."""
+
+    cfg: GenerateConfig
+    rig: StereoRig
+    pattern: Pattern
+    spectra: SpectralInputs
+
+    @classmethod
+    def build(cls, cfg: GenerateConfig) -> GenerationContext:
+        from synth.limits import check_sizes, check_table_name
+        from synth.rig.spectra import WAVELENGTH_GRID_NM, camera_qe, projector_spds
+
+        check_sizes(cfg)
+        check_table_name(cfg.rig.camera_qe, "rig.camera_qe")
+        check_table_name(cfg.rig.projector.spds, "rig.projector.spds")
+        pattern = _stage("pattern", make_pattern, cfg.pattern)
+        rig = _stage("rig", build_rig, cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
+        qe = _stage("rig.camera_qe", camera_qe, cfg.rig.camera_qe)
+        spd = _stage("rig.projector.spds", projector_spds, cfg.rig.projector.spds)
+        grid = np.asarray(WAVELENGTH_GRID_NM)
+        if not (np.array_equal(qe.wavelength_nm, grid) and np.array_equal(spd.wavelength_nm, grid)):
+            raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
+        return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
+
+    def scene_sampler_config(self):
+        """The scene sampler, with its rig-derived fields taken from the rig (never set twice)."""
+        left = self.rig.left
+        return self.cfg.scene.model_copy(
+            update={
+                "baseline_m": self.rig.baseline_m,
+                "tan_half_fov_x": 0.5 * left.width_px / left.fx_px,
+                "tan_half_fov_y": 0.5 * left.height_px / left.fy_px,
+                "projector_power_w": tuple(self.rig.projector.power_w),
+                "projector_image_area_1m_m2": self.rig.projector.image_plane_area_m2,
+                "projector_centre_m": tuple(self.rig.projector.centre_m),
+                "pattern_mean_drive": tuple(float(x) for x in self.pattern.rgb.mean(axis=(0, 1))),
+            }
+        )
+
+
+def _stage(key: str, fn, *args):
+    """Run one stage builder; a value that validated but that the stage cannot use (a bound the
+    stage's config lacks) becomes a :class:`ConfigError` naming the section, not a traceback."""
+    try:
+        return fn(*args)
+    except SynthError:
+        raise
+    except (ValueError, TypeError, ArithmeticError, OverflowError, MemoryError) as exc:
+        raise ConfigError(f"{key}: the values validated but cannot be used ({type(exc).__name__}: {exc})") from None
+
+
+def ndisp_for(cfg: GenerateConfig, rig: StereoRig) -> int:
+    _, d_max = rig.disparity_range_px(*cfg.scene.z_range_m)
+    m = cfg.export.ndisp_multiple
+    return int(math.ceil(d_max / m) * m)
+
+
+def _disparity_bounds(disp: np.ndarray) -> tuple[float, float]:
+    finite = disp[np.isfinite(disp)]
+    if finite.size == 0:
+        return 0.0, 0.0
+    return float(np.floor(finite.min())), float(np.ceil(finite.max()))
+
+
+def versions() -> dict[str, str]:
+    import drjit
+    import mitsuba
+
+    from synth.render.backend import variant_name
+
+    return {
+        "synth": synth.__version__,
+        "mitsuba": mitsuba.__version__,
+        "drjit": drjit.__version__,
+        "mitsuba_variant": variant_name(),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def write_sample_files(
+    folder: Path,
+    ctx: GenerationContext,
+    spec: SceneSpec,
+    rendered: RenderedSample,
+    images: tuple[CameraImages, CameraImages],
+) -> None:
+    """Write the image-independent GT files and the images of one sample into ``folder``."""
+    ex = ctx.cfg.export
+    rig = ctx.rig
+    for i, gt in enumerate(rendered.gt):
+        write_pfm(folder / f"disp{i}.pfm", gt.disparity_px)
+        write_exr(folder / f"depth{i}.exr", {"Z": gt.depth_m})
+        write_mask_png(folder / f"mask{i}nocc.png", gt.nonoccluded)
+        write_mask_png(folder / f"mask{i}lit.png", gt.lit)
+        if ex.write_normals:
+            write_exr(folder / f"normal{i}.exr", {"normal": gt.normal.astype(np.float32)})
+        if ex.write_linear_passes:
+            write_exr(folder / f"proj{i}.exr", {"RGB": rendered.projector[i]})
+            write_exr(folder / f"amb{i}.exr", {"RGB": rendered.ambient[i]})
+    write_images(folder, images, ex.write_raw, ex.write_ppn)
+    vmin, vmax = _disparity_bounds(rendered.gt[0].disparity_px)
+    write_calib(
+        folder / "calib.txt",
+        rig.left.K,
+        rig.right.K,
+        baseline_mm=rig.baseline_m * 1000.0,
+        width=rig.left.width_px,
+        height=rig.left.height_px,
+        ndisp=ndisp_for(ctx.cfg, rig),
+        vmin=vmin,
+        vmax=vmax,
+    )
+    save_scene(spec, folder / "scene.yaml")
+
+
+def write_images(folder: Path, images: tuple[CameraImages, CameraImages], write_raw: bool, write_ppn: bool) -> None:
+    """The files that depend on the sensor/ISP/PPN parameters (what a sweep rewrites).
+
+    The encoders (OpenCV's PNG, OpenEXR's ZIP) release the GIL, so the files are written by a
+    small thread pool; each file's bytes do not depend on it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = []
+    for i, im in enumerate(images):
+        jobs.append((write_png_u8, folder / f"im{i}.png", im.rgb_u8))
+        if write_raw:
+            jobs.append((write_png_u16, folder / f"raw{i}.png", im.raw_u16))
+        if write_ppn:
+            jobs.append((write_png_u8, folder / f"ppn{i}.png", im.ppn_u8))
+            jobs.append((write_exr, folder / f"ppn{i}.exr", {"phase": im.ppn.phase_rad, "modulation": im.ppn.modulation}))
+    with ThreadPoolExecutor(max_workers=min(4, len(jobs))) as pool:
+        for fut in [pool.submit(fn, path, data) for fn, path, data in jobs]:
+            fut.result()  # re-raise the first failure
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically (a temporary name in the same folder, then a rename)."""
+    path = Path(path)
+    text = json.dumps(data, indent=2, default=_json_default, allow_nan=True) + "\n"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def image_meta(images: tuple[CameraImages, CameraImages], ctx_cfg: GenerateConfig) -> dict[str, Any]:
+    return {
+        "image_source": "simulated sensor (EMVA 1288) + ISP; see cameras[i].sensor / .isp",
+        "ppn_decoder": ctx_cfg.ppn.decoder,
+        "ppn_encoding": ctx_cfg.ppn.encoding,
+        "cameras": [im.info for im in images],
+    }
+
+
+def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int):
+    """Render a spec and develop its images; raises :class:`GroundTruthError` on a failed check."""
+    rendered = render_sample(spec, ctx.rig, ctx.pattern.rgb, ctx.spectra, ctx.cfg.render, seed)
+    check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px)
+    t0 = time.perf_counter()
+    cam = ctx.cfg.camera
+    illum = resolve_illuminant(cam.wb_illuminant, spec.ambient.illuminant)
+    images = develop_pair(rendered.projector, rendered.ambient, cam.sensors(), cam.isps(), ctx.cfg.ppn, illum, seed)
+    rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
+    return rendered, check, images
+
+
+def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: SceneSpec, rendered: RenderedSample, check, images) -> dict[str, Any]:
+    rig = ctx.rig
+    gt0 = rendered.gt[0]
+    finite = np.isfinite(gt0.disparity_px)
+    return {
+        "format_version": FORMAT_VERSION,
+        "index": index,
+        "seed": seed,
+        "scene_seed": spec.seed,
+        "versions": versions(),
+        "rig": {
+            "K0": rig.left.K,
+            "K1": rig.right.K,
+            "baseline_m": rig.baseline_m,
+            "width_px": rig.left.width_px,
+            "height_px": rig.left.height_px,
+            "resolution_scale": rig.resolution_scale,
+            "projector": {
+                "centre_m": rig.projector.centre_m,
+                "fov_x_deg": rig.projector.fov_x_deg,
+                "width_px": rig.projector.width_px,
+                "height_px": rig.projector.height_px,
+                "power_w": rig.projector.power_w,
+            },
+            "frame": "rig frame = left camera, OpenCV axes (x right, y down, z forward), metres",
+        },
+        "ground_truth": {
+            "check": check.as_dict(),
+            "disparity": "d = fx*B/Z, positive, +inf where no surface",
+            "valid_fraction": float(finite.mean()),
+            "nonoccluded_fraction": float(gt0.nonoccluded.mean()),
+            "lit_fraction": float(gt0.lit.mean()),
+            "disparity_range_px": list(_disparity_bounds(gt0.disparity_px)),
+        },
+        "linear_passes": {
+            "units": "QE-weighted photon radiance, photons s^-1 m^-2 sr^-1, channels R,G,B",
+            "passes": ["projector", "ambient"],
+        },
+        **image_meta(images, ctx.cfg),
+        "config": config_to_dict(ctx.cfg),
+        "timing_s": rendered.timing_s,
+    }
+
+
+def generate_sample(ctx: GenerationContext, index: int, samples_dir: Path) -> dict[str, Any]:
+    """Sample, render, check, develop and atomically write sample ``index``; returns its record.
+
+    Raises
+    ------
+    GroundTruthError
+        The sample failed its GT check (nothing is written).
+    SampleWriteError
+        A file could not be written; the partial folder is removed, complete samples untouched.
+    """
+    t0 = time.perf_counter()
+    seed = sample_seed(ctx.cfg.seed, index)
+    spec = sample_scene(ctx.scene_sampler_config(), seed)
+    rendered, check, images = render_and_develop(ctx, spec, seed)
+    require_passed(check, f"sample {sample_name(index)}")
+    final = samples_dir / sample_name(index)
+    tmp = samples_dir / f".tmp-{sample_name(index)}-{os.getpid()}"
+    try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir(parents=True)
+    except OSError as exc:
+        raise SampleWriteError(f"sample {sample_name(index)}: {os_error_message(exc, 'create', tmp)}",
+                               fatal=_is_fatal(exc)) from exc
+    try:
+        write_sample_files(tmp, ctx, spec, rendered, images)
+        injected_failure_hook(index)
+        rendered.timing_s["total_s"] = time.perf_counter() - t0
+        meta = sample_meta(ctx, index, seed, spec, rendered, check, images)
+        write_json(tmp / "meta.json", meta)  # written last: its presence marks a complete folder
+        if is_complete(final):  # an identical sample (same config, seed, index) won the race
+            shutil.rmtree(tmp, ignore_errors=True)
+            return record_of(final, json.loads((final / "meta.json").read_text(encoding="utf-8")))
+        os.replace(tmp, final) if not final.exists() else _refuse_existing(final)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SampleWriteError(f"sample {sample_name(index)}: {os_error_message(exc, 'write', tmp)}",
+                               fatal=_is_fatal(exc)) from exc
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return record_of(final, meta)
+
+
+def _is_fatal(exc: OSError) -> bool:
+    return isinstance(exc, PermissionError) or exc.errno in FATAL_ERRNOS
+
+
+def _refuse_existing(final: Path) -> None:
+    raise DatasetError(f"{final} exists but is incomplete (no meta.json); remove it and rerun with --resume")
+
+
+def record_of(folder: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "name": folder.name,
+        "index": meta["index"],
+        "seed": meta["seed"],
+        "gt_max_reprojection_error_px": meta["ground_truth"]["check"]["max_reprojection_error_px"],
+        "disparity_range_px": meta["ground_truth"]["disparity_range_px"],
+        "seconds": meta["timing_s"].get("total_s"),
+    }
+
+
+def is_complete(folder: Path) -> bool:
+    return folder.is_dir() and not folder.name.startswith(".") and (folder / "meta.json").is_file()
+
+
+def existing_samples(out_dir: Path) -> dict[int, Path]:
+    d = out_dir / SAMPLES_DIR
+    if not d.is_dir():
+        return {}
+    return {int(p.name): p for p in d.iterdir() if p.name.isdigit() and is_complete(p)}
+
+
+def clean_partial(out_dir: Path) -> list[str]:
+    """Remove leftovers of killed runs (``samples/.tmp-*``); returns their names."""
+    d = out_dir / SAMPLES_DIR
+    removed = []
+    if d.is_dir():
+        for p in d.iterdir():
+            if p.name.startswith(".tmp-"):
+                shutil.rmtree(p, ignore_errors=True)
+                removed.append(p.name)
+    return removed
+
+
+def prepare_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> None:
+    """Create (or, with ``resume``, re-open) a dataset folder; refuses a different config."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ds = out_dir / "dataset.json"
+    cfg_dict = config_to_dict(cfg)
+    if ds.exists():
+        try:
+            old = json.loads(ds.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise DatasetError(f"{ds} cannot be read ({exc}); it is not a usable dataset folder") from None
+        if not resume:
+            raise DatasetError(f"{out_dir} already holds a dataset; use --resume to finish it or choose another --out")
+        if old.get("config") != cfg_dict:
+            raise DatasetError(f"{out_dir} was generated with another config; --resume needs the same config and seed")
+    elif any(out_dir.iterdir()) and not resume:
+        raise DatasetError(f"{out_dir} is not empty and holds no dataset; choose an empty or new --out")
+    (out_dir / SAMPLES_DIR).mkdir(exist_ok=True)
+    if not ds.exists() or not (out_dir / "config.yaml").exists():
+        # config.yaml first: dataset.json (written atomically) marks a dataset folder as complete
+        save_config(cfg, out_dir / "config.yaml")
+    if not ds.exists():
+        write_json(ds, {"format_version": FORMAT_VERSION, "synth_version": synth.__version__, "config": cfg_dict,
+                        "sample_files": SAMPLE_FILES})
+
+
+def write_pattern_files(out_dir: Path, pattern: Pattern) -> None:
+    save_pattern(pattern, out_dir)
+
+
+def rebuild_manifest(out_dir: Path, cfg: GenerateConfig) -> dict[str, Any]:
+    """Manifest and split lists from the complete sample folders on disk."""
+    records = []
+    splits: dict[str, list[str]] = {s: [] for s in SPLITS}
+    for index, folder in sorted(existing_samples(out_dir).items()):
+        meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
+        rec = record_of(folder, meta)
+        rec["split"] = split_of(cfg.seed, index, cfg.export.split_ratios)
+        records.append(rec)
+        rel = f"{SAMPLES_DIR}/{folder.name}"
+        splits[rec["split"]].append(f"{rel}/im0.png {rel}/im1.png {rel}/disp0.pfm")
+    (out_dir / "splits").mkdir(exist_ok=True)
+    for s, lines in splits.items():
+        (out_dir / "splits" / f"{s}.txt").write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+    errs = [r["gt_max_reprojection_error_px"] for r in records]
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "num_samples": len(records),
+        "splits": {s: len(v) for s, v in splits.items()},
+        "worst_gt_reprojection_error_px": max(errs) if errs else None,
+        "ppn_decoder": cfg.ppn.decoder,
+        "scene_statistics": scene_statistics([load_scene(f / "scene.yaml") for _, f in sorted(existing_samples(out_dir).items())]),
+        "samples": records,
+    }
+    write_json(out_dir / "manifest.json", manifest)
+    return manifest

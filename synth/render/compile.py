@@ -1,0 +1,509 @@
+"""Compile plain-data scenes into Mitsuba 3 scene dictionaries (the one renderer backend).
+
+:func:`compile_scene` is the only place that knows Mitsuba's plugin names. Its inputs are plain
+data (:class:`~synth.scene.spec.SceneSpec`, :class:`~synth.rig.geometry.StereoRig`, the pattern array and
+the spectral tables); its output is a dict for ``mi.load_dict``.
+
+Radiometry (checked against closed forms in ``tests/test_render.py``):
+
+* Rendering is linear in light, and each light pass is split further into renders whose
+  emitted spectrum is folded into the film's band sensitivity, so that Mitsuba samples
+  wavelengths where the light emits and a path's spectral weight is constant: the spectral
+  estimate is then free of noise on neutral surfaces and only carries the (smooth) variation of
+  the reflectances. Without this, the narrow LED lines make the per-sample estimate jump between
+  primaries (0.2 rad of phase noise at 4 spp, measured).
+* The projector is Mitsuba's ``projector`` emitter (the same pixel-to-direction mapping as
+  ``perspective``) with a Python texture. Its pass is rendered per primary k (and, with the
+  ``exact`` method, per camera channel c): the texture returns
+  ``p_k(uv) · P_k · max(SPD_k) / (π · A_1m)`` on the primary's spectral support, and the film
+  band is ``SPD_k(λ)/max(SPD_k)`` times ``QE_c(λ)·λ/λ_ref`` (``exact``: nine one-band renders;
+  ``primary``: three three-band renders) or times ``Σ_c QE_c(λ)·λ/λ_ref`` (``factorised``), see
+  :data:`PROJECTOR_SPECTRAL_METHODS`. The product is the physical
+  ``Σ_k p_k P_k SPD_k(λ) / (π A_1m)``: ``p_k`` is the pattern (0..1), ``P_k`` the primary's
+  radiant power (W), ``SPD_k`` its relative SPD (1/nm), ``A_1m`` the area of the projected image
+  at 1 m. Mitsuba's projector turns a texture value T into the irradiance ``π·T`` on the plane
+  z = 1 m, so a fully white pattern delivers ``Σ_k P_k`` watts over the image.
+* The ambient light is a ``constant`` environment of spectral radiance
+  ``L_560 · S_illum(λ)`` (W m⁻² sr⁻¹ nm⁻¹, ``S_illum`` normalised to 1 at 560 nm). Its pass is
+  rendered once per camera channel c, with the band ``QE_c(λ) · λ/λ_ref · S_illum(λ)/max(S_illum)``
+  and a flat environment of value ``L_560 · max(S_illum)``.
+* Other ambient sources (:mod:`synth.scene.lights`: window, area, spot) keep that trick: they share the
+  scene's ONE illuminant ``S_illum`` (folded into the same bands), and each emitter is flat,
+  ``level_560 · max(S_illum)``, carrying only its spatial and angular distribution (Mitsuba
+  ``rectangle`` shapes with an ``area`` emitter, which exist in the ambient scene only and lie
+  outside the views; ``spot`` emitters). Two spectrally different ambient lights would need two
+  passes: by design a scene has one ambient spectrum.
+* Materials (:func:`material_dict`): ``diffuse``, ``roughplastic``, ``roughconductor`` and
+  ``conductor`` (Mitsuba's measured complex IOR, ``material="Au"``...); a texture is a
+  ``blendbsdf`` of the material with reflectance ρ_a and with ρ_b, weighted by a mono mask
+  ``bitmap`` (raw, nearest, repeat) on the mesh's UVs: exact spectral mixing, no RGB upsampling.
+* A film value is then ``∫ L(λ) QE_c(λ) λ/λ_ref dλ`` (W m⁻² sr⁻¹); ``× λ_ref/(h·c)`` turns it
+  into the stored unit, QE-weighted photon radiance (photons s⁻¹ m⁻² sr⁻¹).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Literal
+
+import numpy as np
+
+from synth.render.backend import mitsuba
+from synth.registry import Registry
+from synth.rig.geometry import StereoRig
+
+PLANCK_J_S = 6.62607015e-34
+LIGHT_SPEED_M_S = 299792458.0
+LAMBDA_REF_NM = 550.0
+#: photons per joule at λ_ref: multiplies film values (W m^-2 sr^-1) into photons s^-1 m^-2 sr^-1
+PHOTONS_PER_J_AT_REF = LAMBDA_REF_NM * 1e-9 / (PLANCK_J_S * LIGHT_SPEED_M_S)
+
+LightPass = Literal["projector", "ambient"]
+SMOOTH_KINDS = frozenset({"icosphere", "blob", "capsule", "torus", "sphere", "superquadric", "wire", "leaf", "plant"})
+
+
+@dataclass(frozen=True)
+class SpectralInputs:
+    """Spectra the compiler needs, on one wavelength grid (nm)."""
+
+    wavelength_nm: np.ndarray  # [N]
+    camera_qe: np.ndarray  # [N, 3] R, G, B
+    projector_spd: np.ndarray  # [N, 3] R, G, B primaries, each integrating to 1 (1/nm)
+
+
+def _spectrum_dict(wavelength_nm: np.ndarray, values: np.ndarray) -> dict[str, Any]:
+    return {
+        "type": "irregular",
+        "wavelengths": ", ".join(f"{w:.6g}" for w in wavelength_nm),
+        "values": ", ".join(f"{max(float(v), 0.0):.9g}" for v in values),
+    }
+
+
+def cv_camera_to_world(centre_m: tuple[float, float, float]):
+    """Mitsuba camera space is (x left, y up, z forward); the rig frame is OpenCV's (x right,
+    y down, z forward): a 180° turn about z, then the translation to the camera centre."""
+    mi = mitsuba()
+    return mi.ScalarTransform4f().translate(list(centre_m)) @ mi.ScalarTransform4f().scale([-1.0, -1.0, 1.0])
+
+
+SUPPORT_FRACTION = 1e-6  # a spectrum is "on" where it exceeds this fraction of its peak
+
+
+def qe_bands(spectra: SpectralInputs) -> np.ndarray:
+    """``QE_c(λ)·λ/λ_ref`` [N, 3]: photon-counting camera bands."""
+    return spectra.camera_qe * (spectra.wavelength_nm / LAMBDA_REF_NM)[:, None]
+
+
+def normalised_support(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(v / max v, [v > SUPPORT_FRACTION·max])`` of a non-negative spectrum [N]."""
+    peak = float(np.max(values))
+    if not peak > 0:
+        raise ValueError("a light spectrum must be positive somewhere")
+    return values / peak, values > SUPPORT_FRACTION * peak
+
+
+@dataclass(frozen=True)
+class RadianceRender:
+    """One render of a light pass: its film band(s) (``[N]``, or ``[N, nb]`` for a film with
+    ``nb`` bands), the projector primary it lights (None for the ambient pass) and how its
+    output adds to the camera channels (R, G, B): ``[3]``, or ``[nb, 3]``."""
+
+    band: np.ndarray
+    primary: int | None
+    to_camera_rgb: tuple | np.ndarray
+
+    def film_bands(self) -> np.ndarray:
+        """``[N, nb]``."""
+        b = np.asarray(self.band)
+        return b[:, None] if b.ndim == 1 else b
+
+    def to_camera(self) -> np.ndarray:
+        """``[nb, 3]``."""
+        return np.asarray(self.to_camera_rgb, dtype=np.float64).reshape(-1, 3)
+
+
+def _band_integral(spectra: SpectralInputs, f: np.ndarray) -> float:
+    return float(np.trapezoid(f, spectra.wavelength_nm))
+
+
+#: How the projector pass is split into single-band renders (``render.projector_spectral``).
+PROJECTOR_SPECTRAL_METHODS: Registry = Registry("projector spectral method")
+
+
+@PROJECTOR_SPECTRAL_METHODS.register("exact")
+def _projector_exact(spectra: SpectralInputs) -> list[RadianceRender]:
+    """Nine renders (primary k × camera channel c), band ``SPD_k/max · QE_c·λ/λ_ref``: the spectral
+    estimate is exact up to the reflectances' variation inside each LED line."""
+    q = qe_bands(spectra)
+    out = []
+    for k in range(3):
+        shape, _ = normalised_support(spectra.projector_spd[:, k])
+        for c in range(3):
+            out.append(RadianceRender(shape * q[:, c], k, tuple(float(c == j) for j in range(3))))
+    return out
+
+
+@PROJECTOR_SPECTRAL_METHODS.register("primary")
+def _projector_primary(spectra: SpectralInputs) -> list[RadianceRender]:
+    """Three renders (one per primary k), each a three-band film ``SPD_k/max · QE_c·λ/λ_ref``:
+    unbiased like ``exact``, at a third of its cost; the three channels share every sub-pixel
+    sample and light path, and the only extra noise is the variation of the channels' QE shares
+    across one LED line (narrow, so small)."""
+    q = qe_bands(spectra)
+    out = []
+    for k in range(3):
+        shape, _ = normalised_support(spectra.projector_spd[:, k])
+        out.append(RadianceRender(shape[:, None] * q, k, np.eye(3)))
+    return out
+
+
+@PROJECTOR_SPECTRAL_METHODS.register("factorised")
+def _projector_factorised(spectra: SpectralInputs) -> list[RadianceRender]:
+    """Three renders (one per primary k), band ``SPD_k/max · Q̄`` with ``Q̄ = Σ_c QE_c·λ/λ_ref``;
+    channel c gets ``w_ck = ∫SPD_k QE_c λ / ∫SPD_k Q̄ λ`` of it. Exact when a surface's reflectance
+    is constant across each (narrow) LED line; the error for real reflectances is second order
+    in the line width (``tests/test_render.py`` measures it against ``exact``)."""
+    q = qe_bands(spectra)
+    qbar = q.sum(axis=1)
+    out = []
+    for k in range(3):
+        spd = spectra.projector_spd[:, k]
+        shape, _ = normalised_support(spd)
+        denom = _band_integral(spectra, spd * qbar)
+        w = tuple(_band_integral(spectra, spd * q[:, c]) / denom for c in range(3))
+        out.append(RadianceRender(shape * qbar, k, w))
+    return out
+
+
+def ambient_renders(spectra: SpectralInputs, illuminant_shape: np.ndarray) -> list[RadianceRender]:
+    """Three renders (one per camera channel c), band ``S_illum/max · QE_c·λ/λ_ref``."""
+    shape, _ = normalised_support(illuminant_shape)
+    q = qe_bands(spectra)
+    return [RadianceRender(shape * q[:, c], None, tuple(float(c == j) for j in range(3))) for c in range(3)]
+
+
+@lru_cache(maxsize=None)
+def _pattern_texture_class():
+    """The spectral pattern texture, defined once the Mitsuba variant is set."""
+    mi = mitsuba()
+    import drjit as dr
+
+    class SpectralPatternTexture(mi.Texture):
+        """``p_k(uv)·c_k(λ)`` for the active primary ``k`` (:meth:`set_primary`), or
+        ``Σ_k p_k(uv)·c_k(λ)`` when none is set: nearest lookup of a [H, W, 3] pattern and
+        per-primary spectra ``c_k`` on a regular wavelength grid (linear interpolation, 0
+        outside). The JIT traces ``eval`` at render time, so switching the primary between
+        renders switches the kernel."""
+
+        def __init__(self, props):
+            mi.Texture.__init__(self, props)
+            self._primary: int | None = None
+
+        def set_primary(self, k: int | None) -> None:
+            self._primary = k
+
+        def configure(self, pattern: np.ndarray, wl0_nm: float, step_nm: float, coeffs: np.ndarray):
+            h, w, _ = pattern.shape
+            self._res = (w, h)
+            self._tex = mi.Texture2f(
+                mi.TensorXf(np.ascontiguousarray(pattern, dtype=np.float32)),
+                filter_mode=dr.FilterMode.Nearest,
+                wrap_mode=dr.WrapMode.Clamp,
+            )
+            self._wl0, self._step, self._n = float(wl0_nm), float(step_nm), coeffs.shape[0]
+            self._coeffs = [mi.Float(np.ascontiguousarray(coeffs[:, k], dtype=np.float32)) for k in range(3)]
+
+        def _coeff(self, k, wl, active):
+            x = (wl - self._wl0) / self._step
+            i = dr.clip(mi.Int32(dr.floor(x)), 0, self._n - 2)
+            t = x - mi.Float(i)
+            inside = active & (x >= 0) & (x <= self._n - 1)
+            a = dr.gather(mi.Float, self._coeffs[k], mi.UInt32(i), inside)
+            b = dr.gather(mi.Float, self._coeffs[k], mi.UInt32(i + 1), inside)
+            return dr.select(inside, dr.fma(t, b - a, a), 0.0)
+
+        def eval(self, si, active=True):
+            p = self._tex.eval(si.uv, active)
+            out = mi.UnpolarizedSpectrum(0.0)
+            ks = range(3) if self._primary is None else (self._primary,)
+            for j in range(len(out)):
+                wl = si.wavelengths[j]
+                acc = mi.Float(0.0)
+                for k in ks:
+                    acc = dr.fma(p[k], self._coeff(k, wl, active), acc)
+                out[j] = acc
+            return out
+
+        def eval_1(self, si, active=True):
+            p = self._tex.eval(si.uv, active)
+            return (p[0] + p[1] + p[2]) / 3.0
+
+        def mean(self):
+            return 1.0
+
+        def resolution(self):
+            return mi.ScalarVector2i(*self._res)
+
+        def is_spatially_varying(self):
+            return True
+
+        def to_string(self):
+            return f"SpectralPatternTexture[{self._res[0]}x{self._res[1]}]"
+
+    mi.register_texture("synth_spectral_pattern", lambda props: SpectralPatternTexture(props))
+    return SpectralPatternTexture
+
+
+def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: SpectralInputs):
+    """The projector's spectral texture (per-primary coefficients; see the module docstring)."""
+    mi = mitsuba()
+    _pattern_texture_class()
+    tex = mi.load_dict({"type": "synth_spectral_pattern"})
+    proj = rig.projector
+    coeffs = np.zeros_like(spectra.projector_spd)
+    for k in range(3):
+        spd = spectra.projector_spd[:, k]
+        _, on = normalised_support(spd)
+        coeffs[:, k] = np.where(on, proj.power_w[k] * spd.max() / (math.pi * proj.image_plane_area_m2), 0.0)
+    wl = spectra.wavelength_nm
+    step = float(wl[1] - wl[0])
+    if not np.allclose(np.diff(wl), step):
+        raise ValueError("projector spectra must lie on a regular wavelength grid")
+    tex.configure(pattern_rgb, float(wl[0]), step, coeffs)
+    return tex
+
+
+def mesh_object(name: str, vertices: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray | None, bsdf,
+                uv: np.ndarray | None = None):
+    """An in-memory ``mi.Mesh`` (no files written); ``uv`` [V, 2] in texture tiles."""
+    mi = mitsuba()
+    mesh = mi.Mesh(
+        name,
+        vertex_count=int(vertices.shape[0]),
+        face_count=int(faces.shape[0]),
+        has_vertex_normals=vertex_normals is not None,
+        has_vertex_texcoords=uv is not None,
+        props=mi.Properties(),
+    )
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
+    params["faces"] = mi.UInt32(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
+    if vertex_normals is not None:
+        params["vertex_normals"] = mi.Float(np.ascontiguousarray(vertex_normals, dtype=np.float32).ravel())
+    if uv is not None:
+        params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(uv, dtype=np.float32).ravel())
+    params.update()
+    mesh.set_bsdf(bsdf)
+    return mesh
+
+
+def _bsdf_dict(material, reflectance) -> dict[str, Any]:
+    refl = _spectrum_dict(np.asarray(reflectance.wavelength_nm), np.asarray(reflectance.value))
+    if material.kind == "diffuse":
+        return {"type": "diffuse", "reflectance": refl}
+    if material.kind == "roughplastic":
+        return {
+            "type": "roughplastic",
+            "distribution": "ggx",
+            "alpha": float(material.alpha),
+            "int_ior": float(material.int_ior),
+            "diffuse_reflectance": refl,
+        }
+    if material.kind == "roughconductor":
+        return {"type": "roughconductor", "distribution": "ggx", "alpha": float(material.alpha),
+                "material": material.conductor, "specular_reflectance": refl}
+    if material.kind == "conductor":
+        return {"type": "conductor", "material": material.conductor, "specular_reflectance": refl}
+    raise ValueError(f"material kind {material.kind!r} has no Mitsuba mapping")
+
+
+@lru_cache(maxsize=64)
+def _mask_array(kind: str, seed: int, resolution_px: int, duty: float) -> np.ndarray:
+    from synth.scene.textures import texture_mask
+
+    m = texture_mask(kind, seed, resolution_px, duty)
+    m.setflags(write=False)
+    return m
+
+
+def material_dict(material) -> dict[str, Any]:
+    """Mitsuba BSDF dict of a :class:`~synth.scene.spec.MaterialSpec` (see the module docstring);
+    a texture becomes ``blendbsdf(weight=mask, bsdf_0=ρ_a, bsdf_1=ρ_b)``."""
+    base = _bsdf_dict(material, material.reflectance)
+    tex = getattr(material, "texture", None)
+    if tex is None:
+        return base
+    mi = mitsuba()
+    mask = _mask_array(tex.kind, int(tex.seed), int(tex.resolution_px), float(tex.duty))
+    weight = {"type": "bitmap", "bitmap": mi.Bitmap(np.array(mask[..., None], dtype=np.float32, order="C")),
+              "raw": True, "filter_type": "nearest", "wrap_mode": "repeat"}
+    return {"type": "blendbsdf", "weight": weight, "bsdf_0": base, "bsdf_1": _bsdf_dict(material, tex.reflectance_b)}
+
+
+def ambient_emitters(spec, spectra: SpectralInputs) -> dict[str, Any]:
+    """Flat ambient emitters (``level_560 · max(S_illum)``) keyed for the scene dict."""
+    mi = mitsuba()
+    peak = float(np.max(ambient_illuminant_shape(spec, spectra)))
+    out: dict[str, Any] = {}
+    level = float(spec.ambient.radiance_w_m2_sr_nm)
+    if level > 0:
+        out["ambient"] = {"type": "constant", "radiance": {"type": "uniform", "value": level * peak}}
+    for i, li in enumerate(getattr(spec.ambient, "lights", [])):
+        if not li.level() > 0:
+            continue
+        if li.kind == "spot":
+            out[f"ambient_spot_{i:02d}"] = {
+                "type": "spot", "intensity": {"type": "uniform", "value": li.level() * peak},
+                "cutoff_angle": float(li.cutoff_deg), "beam_width": float(li.beam_width_deg),
+                "to_world": mi.ScalarTransform4f().look_at(origin=list(li.position_m), target=list(li.target_m),
+                                                           up=[0.0, -1.0, 0.0] if abs(np.subtract(li.target_m, li.position_m)[1]) < 0.99 * np.linalg.norm(np.subtract(li.target_m, li.position_m)) else [0.0, 0.0, 1.0]),
+            }
+            continue
+        c, n, hx, hy = li.rect()
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = hx, hy, n, c
+        out[f"ambient_{li.kind}_{i:02d}"] = {
+            "type": "rectangle", "to_world": mi.ScalarTransform4f(m.tolist()),
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": 0.0}},
+            "emitter": {"type": "area", "radiance": {"type": "uniform", "value": li.level() * peak}},
+        }
+    return out
+
+
+def sensor_dicts(rig: StereoRig, spectra: SpectralInputs, renders: list[RadianceRender], spp: int, sampler: str) -> list[dict]:
+    """Per camera: one radiance sensor per render (one-band ``specfilm``, box filter), then a GT
+    sensor (``hdrfilm``, box filter, non-jittered stratified sampler at 1 spp: one ray through
+    each pixel centre). Index of render j of camera i: ``i*(len(renders)+1) + j``; GT last."""
+    out = []
+    for cam in rig.cameras:
+        common = {"type": "perspective", "fov": cam.fov_x_deg, "fov_axis": "x", "to_world": cv_camera_to_world(cam.centre_m),
+                  "near_clip": 0.01, "far_clip": 100.0}
+        for j, r in enumerate(renders):
+            film = {"type": "specfilm", "width": cam.width_px, "height": cam.height_px, "component_format": "float32",
+                    "rfilter": {"type": "box"}}
+            for b, band in enumerate(r.film_bands().T):  # specfilm keeps declaration order
+                film[f"band_{j:02d}_{b}"] = _spectrum_dict(spectra.wavelength_nm, band)
+            out.append({**common, "sampler": {"type": sampler, "sample_count": int(spp)}, "film": film})
+        out.append({**common, "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+                    "film": {"type": "hdrfilm", "width": cam.width_px, "height": cam.height_px, "pixel_format": "rgb",
+                             "component_format": "float32", "rfilter": {"type": "box"}}})
+    return out
+
+
+def sensor_index(n_renders: int, camera: int, render: int | None) -> int:
+    """Index of a radiance sensor (``render`` j) or of the GT sensor (``render=None``)."""
+    return camera * (n_renders + 1) + (n_renders if render is None else render)
+
+
+def ambient_illuminant_shape(spec, spectra: SpectralInputs) -> np.ndarray:
+    """``S_illum`` on the spectral grid (1 at 560 nm)."""
+    from synth.rig.spectra import illuminant_sd
+
+    wl, s = illuminant_sd(spec.ambient.illuminant)
+    return np.interp(spectra.wavelength_nm, wl, s)
+
+
+def integrator_dict(light: LightPass, max_depth: int) -> dict[str, Any]:
+    """``max_depth`` 2 (direct light only) uses the ``direct`` integrator, about 3.5x cheaper per
+    sample than ``path`` at depth 3 here; the projector is a delta light that BSDF samples can
+    never hit, so its direct pass takes emitter samples only."""
+    if max_depth <= 2:
+        return {"type": "direct", "hide_emitters": True, "emitter_samples": 1,
+                "bsdf_samples": 0 if light == "projector" else 1}
+    return {"type": "path", "max_depth": int(max_depth), "hide_emitters": True}
+
+
+def light_pass_renders(spec, spectra: SpectralInputs, light: LightPass, projector_spectral: str = "factorised") -> list[RadianceRender]:
+    if light == "projector":
+        return PROJECTOR_SPECTRAL_METHODS.get_method(projector_spectral, key="render.projector_spectral")(spectra)
+    return ambient_renders(spectra, ambient_illuminant_shape(spec, spectra))
+
+
+def compile_scene(
+    spec,
+    rig: StereoRig,
+    pattern_rgb: np.ndarray | None,
+    spectra: SpectralInputs,
+    light: LightPass,
+    *,
+    spp: int,
+    sampler: str = "ldsampler",
+    max_depth: int = 3,
+    projector_spectral: str = "factorised",
+    meshes: list | None = None,
+) -> dict[str, Any]:
+    """Scene dict for one light pass, with the sensors of :func:`sensor_dicts` for the pass's
+    renders (:func:`light_pass_renders`). ``meshes`` are ``(vertices, faces, normals_or_None)``
+    per shape of ``spec.shapes`` (built here when not given)."""
+    mi = mitsuba()
+    if meshes is None:
+        meshes = build_meshes(spec)
+    scene: dict[str, Any] = {"type": "scene", "integrator": integrator_dict(light, max_depth)}
+    renders = light_pass_renders(spec, spectra, light, projector_spectral)
+    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, sampler)):
+        scene[f"sensor_{i:02d}"] = sd
+    for i, (shape, mesh) in enumerate(zip(spec.shapes, meshes)):
+        v, f, n = mesh[:3]
+        uv = mesh[3] if len(mesh) > 3 else None
+        bsdf = mi.load_dict(material_dict(shape.material))
+        scene[f"shape_{i:03d}_{shape.name}"] = mesh_object(f"shape_{i:03d}", v, f, n, bsdf, uv)
+    if light == "projector":
+        if pattern_rgb is None:
+            raise ValueError("the projector pass needs the pattern")
+        scene["projector"] = {
+            "type": "projector",
+            "irradiance": projector_texture(pattern_rgb, rig, spectra),
+            "fov": rig.projector.fov_x_deg,
+            "fov_axis": "x",
+            "to_world": cv_camera_to_world(rig.projector.centre_m),
+        }
+    elif light == "ambient":
+        # flat emission; the illuminant's shape lives in the film band (see the module docstring)
+        emitters = ambient_emitters(spec, spectra)
+        if not emitters:
+            raise ValueError("the ambient pass needs a positive ambient level (skip it when it is 0)")
+        scene.update(emitters)
+    else:
+        raise ValueError(f"unknown light pass {light!r}")
+    return scene
+
+
+def build_meshes(spec) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]]:
+    """World-space triangle meshes ``(vertices, faces, normals or None, uv or None)`` of every
+    shape of a spec (deterministic). UVs (in texture tiles, from the LOCAL coordinates, see
+    :func:`synth.scene.textures.mesh_uv`) only for textured materials."""
+    import trimesh
+
+    from synth.scene.meshes import build_local_mesh, to_world_matrix
+    from synth.scene.textures import mesh_uv
+
+    out = []
+    for shape in spec.shapes:
+        local = build_local_mesh(shape.kind, shape.params)
+        v, f = np.asarray(local.vertices, dtype=np.float64), np.asarray(local.faces)
+        tex = getattr(shape.material, "texture", None)
+        uv = None
+        smooth = shape.kind in SMOOTH_KINDS
+        if tex is not None:
+            normals_local = np.asarray(local.vertex_normals) if smooth else None
+            v2, f2, uv = mesh_uv(v, f, tex.mapping, tex.period_m, tex.angle_deg)
+            if normals_local is not None and len(v2) != len(v):  # box mapping split the vertices
+                normals_local = normals_local[f.ravel()]
+            v, f = v2, f2
+        else:
+            normals_local = None
+        m = to_world_matrix(shape.to_world)
+        # explicit product (as synth.scene.meshes.shape_to_world_mesh) keeps exact values for exact inputs
+        vw = v @ m[:3, :3].T + m[:3, 3]
+        if smooth:
+            if normals_local is not None:
+                r = m[:3, :3] / np.cbrt(np.linalg.det(m[:3, :3]))
+                normals = normals_local @ r.T
+            else:
+                normals = np.asarray(trimesh.Trimesh(vertices=vw, faces=f, process=False).vertex_normals)
+        else:
+            normals = None
+        out.append((vw, f, normals, uv))
+    return out

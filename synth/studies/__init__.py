@@ -1,0 +1,1 @@
+"""Studies built on the pipeline: the simulated Gray-code ground-truth capture."""
