@@ -6,12 +6,13 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_NUM ?= 4
 
-.PHONY: setup llvm demo test test-fast bench clean help
+.PHONY: setup llvm demo test test-fast bench mutants clean help
 
 help:
 	@echo "make demo   - set up (apt libllvm19, .venv, package) and generate out/demo with render_configs/default.yaml"
 	@echo "make test   - set up and run the test suite"
 	@echo "make bench  - set up and run the benchmarks (writes bench/results/bench.{md,json})"
+	@echo "make mutants - plant each fault of tests/mutants.txt in a copy of the tree and run the tests that should catch it"
 
 # Dr.Jit's LLVM backend needs libLLVM >= 16; Debian 12 ships 14/15 by default.
 llvm:
@@ -38,6 +39,9 @@ test: setup
 
 bench: setup
 	$(PY) -m synth.bench --out bench/results
+
+mutants: setup
+	$(PY) tests/mutants.py
 
 clean:
 	rm -rf out bench/results .pytest_cache

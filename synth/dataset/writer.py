@@ -20,6 +20,11 @@ Test-only hook: the environment variable ``SYNTH_TEST_FAIL_SAMPLES`` (comma-sepa
 indices, e.g. ``1,5``) makes :func:`generate_sample` raise :class:`InjectedFailure` for those
 samples after rendering, inside the temporary folder. It exists for the reliability tests
 (retries, error files, ``--resume``); never set it in production.
+
+Test-only hook: ``SYNTH_TEST_PAUSE_BEFORE_RENAME=DIR`` makes :func:`generate_sample` stop after
+every file of a sample (meta.json included) is in its ``.tmp-`` folder and before the rename: it
+writes ``DIR/paused-NNNNNN-<pid>`` (holding the temporary folder's path) and waits until
+``DIR/release`` exists. The kill tests use it to interrupt a write for certain.
 """
 
 from __future__ import annotations
@@ -127,6 +132,21 @@ def injected_failure_hook(index: int) -> None:
     spec = os.environ.get(TEST_FAIL_SAMPLES_ENV, "").strip()
     if spec and str(index) in {t.strip() for t in spec.split(",")}:
         raise InjectedFailure(f"sample {sample_name(index)}: failure injected by ${TEST_FAIL_SAMPLES_ENV} (test hook)")
+
+
+TEST_PAUSE_ENV = "SYNTH_TEST_PAUSE_BEFORE_RENAME"
+
+
+def pause_before_rename_hook(index: int, tmp: Path) -> None:
+    """Test-only: with ``$SYNTH_TEST_PAUSE_BEFORE_RENAME`` set to a folder, announce the complete
+    temporary sample folder there and wait for ``release`` (see the module docstring)."""
+    where = os.environ.get(TEST_PAUSE_ENV, "").strip()
+    if not where:
+        return
+    d = Path(where)
+    (d / f"paused-{sample_name(index)}-{os.getpid()}").write_text(str(tmp), encoding="utf-8")
+    while not (d / "release").exists():
+        time.sleep(0.05)
 
 
 def sample_seed(dataset_seed: int, index: int) -> int:
@@ -404,6 +424,7 @@ def generate_sample(ctx: GenerationContext, index: int, samples_dir: Path) -> di
         rendered.timing_s["total_s"] = time.perf_counter() - t0
         meta = sample_meta(ctx, index, seed, spec, rendered, check, images)
         write_json(tmp / "meta.json", meta)  # written last: its presence marks a complete folder
+        pause_before_rename_hook(index, tmp)
         if is_complete(final):  # an identical sample (same config, seed, index) won the race
             shutil.rmtree(tmp, ignore_errors=True)
             return record_of(final, json.loads((final / "meta.json").read_text(encoding="utf-8")))
