@@ -12,25 +12,27 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from synth.config_base import StrictModel, validation_error_to_config_error
 from synth.errors import ConfigError
 from synth.camera.isp import IspConfig
 from synth.rig.pattern import PatternConfig
+from synth.camera.pipeline import CameraSetup
 from synth.camera.ppn import PpnConfig
 from synth.render.passes import RenderConfig
-from synth.rig.geometry import RigConfig
+from synth.rig.geometry import RigConfig, StereoRig
 from synth.scene.sampler import SceneSamplerConfig
 from synth.camera.sensor import SensorConfig
+from synth.rig.lens import CameraOpticsConfig
 
 SCHEMA_VERSION = 1
 
 
 class CameraPipelineConfig(StrictModel):
-    """Sensor and ISP of both cameras. ``*_right`` override the right camera (an ISP or sensor
-    mismatch between the two cameras is a domain shift worth studying); when None, the right
-    camera copies the left one with ``serial + 1`` (its own fixed-pattern noise)."""
+    """Lens, sensor and ISP of both cameras. ``*_right`` override the right camera (a lens, ISP or
+    sensor mismatch between the two cameras is a domain shift worth studying); when None, the right
+    camera copies the left one, the sensor with ``serial + 1`` (its own fixed-pattern noise)."""
 
     sensor: SensorConfig = SensorConfig()
     isp: IspConfig = IspConfig()
@@ -49,18 +51,50 @@ class CameraPipelineConfig(StrictModel):
             right = self.sensor.model_copy(update={"serial": (s + 1) if isinstance(s, int) else f"{s}-1"})
         return self.sensor, right
 
+    optics: CameraOpticsConfig = Field(
+        CameraOpticsConfig(), description="the lens (synth.rig.lens): model pinhole|thinlens, f_number, "
+        "focus_distance_m, blur, chromatic aberration, vignetting, distortion, rectification_error")
+    optics_right: CameraOpticsConfig | None = Field(None, description="the right camera's lens; None = the left's")
+
     def isps(self) -> tuple[IspConfig, IspConfig]:
         return self.isp, self.isp_right if self.isp_right is not None else self.isp
+
+    def lenses(self) -> tuple[CameraOpticsConfig, CameraOpticsConfig]:
+        return self.optics, self.optics_right if self.optics_right is not None else self.optics
+
+    def setups(self, rig: StereoRig, rig_cfg: RigConfig) -> tuple[CameraSetup, CameraSetup]:
+        """What the camera stages of each camera need (:class:`synth.camera.pipeline.CameraSetup`):
+        lens, sensor, ISP, the rig's QE table and the projector's post-render parts."""
+        sensors, isps, lenses = self.sensors(), self.isps(), self.lenses()
+        proj = rig_cfg.projector
+        return tuple(CameraSetup(rig.cameras[i], lenses[i], sensors[i], isps[i], rig_cfg.camera_qe,  # type: ignore[return-value]
+                                 tuple(proj.response.gain), proj.sequence)
+                     for i in range(2))
 
 
 class ExportConfig(StrictModel):
     """What goes into each sample folder besides the Middlebury-style core files."""
 
     write_linear_passes: bool = Field(True, description="proj{0,1}.exr / amb{0,1}.exr for re-processing (sweeps)")
+    write_projector_primaries: bool = Field(
+        True, description="store the projector pass split by primary (layers primary_r, primary_g of proj*.exr), "
+        "so that sweeps can vary the DLP colour sequence and the per-primary gains")
+    pass_encoding: str = Field(
+        "half", description="how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 "
+        "with an exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are "
+        "developed from the stored precision either way, so sweeps reproduce them bit for bit")
     write_normals: bool = Field(True, description="normal{0,1}.exr")
     write_raw: bool = Field(True, description="raw{0,1}.png, the 16-bit Bayer mosaic")
     write_ppn: bool = Field(True, description="ppn{0,1}.png/.exr, the phase pre-normalized images")
     split_ratios: tuple[int, int, int] = Field((6, 2, 2), description="train:val:test, per block of their sum")
+
+    @field_validator("pass_encoding")
+    @classmethod
+    def _known_encoding(cls, v: str) -> str:
+        from synth.io.passes import PASS_ENCODINGS
+
+        PASS_ENCODINGS.get_method(v, key="pass_encoding")
+        return v
     ndisp_multiple: int = Field(16, ge=1, le=256, description="calib.txt ndisp is rounded up to a multiple of this")
 
 
@@ -81,13 +115,28 @@ class GenerateConfig(StrictModel):
     def _check_consistency(self) -> "GenerateConfig":
         if self.schema_version != SCHEMA_VERSION:
             raise ValueError(f"schema_version={self.schema_version} is not supported (this synth reads {SCHEMA_VERSION})")
-        for key, s in zip(("camera.sensor", "camera.sensor_right"), (self.camera.sensor, self.camera.sensor_right)):
-            if s is not None and abs(s.pixel_pitch_um - self.rig.camera.pixel_pitch_um) > 1e-9:
-                raise ValueError(
-                    f"{key}.pixel_pitch_um={s.pixel_pitch_um} differs from rig.camera.pixel_pitch_um="
-                    f"{self.rig.camera.pixel_pitch_um}; they describe the same sensor"
-                )
+        for key, lens in zip(("camera.optics", "camera.optics_right"), self.camera.lenses()):
+            f_m = self.rig.camera.focal_length_mm * 1e-3
+            if lens.thin_lens and not lens.focus_distance_m > 2 * f_m:
+                raise ValueError(f"{key}.focus_distance_m={lens.focus_distance_m} must exceed twice the focal "
+                                 f"length ({2 * f_m} m) for a real image")
         return self
+
+    def render_fingerprint(self) -> dict[str, Any]:
+        """What the rendered passes depend on, as plain data; a sweep (which reuses the passes)
+        refuses any variant that changes it: the seed, the rig (projector included), the pattern,
+        the scene sampler, the render settings, and each camera's thin-lens render (aperture and
+        focus: defocus is rendered; nothing for a pinhole lens, whose optics are all applied
+        after the render)."""
+        d = config_to_dict(self)
+        out: dict[str, Any] = {k: d[k] for k in ("seed", "rig", "pattern", "scene", "render")}
+        # the projector's per-primary gains and colour sequence scale the stored per-primary passes
+        out["rig"]["projector"] = {k: v for k, v in out["rig"]["projector"].items() if k != "sequence"}
+        out["rig"]["projector"]["response"] = {k: v for k, v in out["rig"]["projector"]["response"].items() if k != "gain"}
+        for name, lens in zip(("camera.optics", "camera.optics_right"), self.camera.lenses()):
+            out[name] = {"thin_lens": True, "f_number": lens.f_number, "focus_distance_m": lens.focus_distance_m} \
+                if lens.thin_lens else {"thin_lens": False}
+        return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,11 +202,21 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+#: Keys of earlier schemas and where they are now (the error message says so).
+MOVED_KEYS: dict[str, str] = {
+    f"camera.{s}.{old}": new
+    for s in ("sensor", "sensor_right")
+    for old, new in (("f_number", "camera.optics.f_number (the lens; optics_right for the right camera)"),
+                     ("lens_transmittance", "camera.optics.transmittance"),
+                     ("pixel_pitch_um", "rig.camera.pixel_pitch_um (the sensor's native pitch)"))
+}
+
+
 def config_from_dict(data: Mapping[str, Any], source: str = "") -> GenerateConfig:
     try:
         return GenerateConfig.model_validate(dict(data))
     except ValidationError as exc:
-        raise validation_error_to_config_error(exc, GenerateConfig, source) from None
+        raise validation_error_to_config_error(exc, GenerateConfig, source, moved=MOVED_KEYS) from None
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}" if source else str(exc)) from None
 
@@ -176,3 +235,62 @@ def config_to_dict(cfg: StrictModel) -> dict[str, Any]:
 
 def save_config(cfg: StrictModel, path: str | Path) -> None:
     Path(path).write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False), encoding="utf-8")
+
+
+def _yaml_scalar(value: Any) -> str:
+    text = yaml.safe_dump(value, default_flow_style=True, sort_keys=False, width=10_000).strip()
+    return text.removesuffix("\n...").removesuffix("...").strip()
+
+
+def documented_yaml(cfg: StrictModel, indent: int = 0) -> str:
+    """The config as YAML with every key's description as a comment above it (the built-in
+    defaults spelled out: ``render_configs/default.yaml`` is this of ``GenerateConfig()``)."""
+    lines: list[str] = []
+    pad = "  " * indent
+    data = cfg.model_dump(mode="json")
+    for name, field in type(cfg).model_fields.items():
+        doc = (field.description or "").strip()
+        if doc:
+            for chunk in _wrap(doc, 96 - len(pad)):
+                lines.append(f"{pad}# {chunk}")
+        value = getattr(cfg, name)
+        if isinstance(value, StrictModel):
+            lines.append(f"{pad}{name}:")
+            lines.append(documented_yaml(value, indent + 1))
+        else:
+            lines.append(f"{pad}{name}: {_yaml_scalar(data[name])}")
+    return "\n".join(lines)
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    import textwrap
+
+    return textwrap.wrap(text, width=max(40, width), break_long_words=False, break_on_hyphens=False)
+
+
+DEFAULT_CONFIG_HEADER = """\
+# The built-in defaults of synth, spelled out: `synth generate` without --config uses exactly these
+# values (tests/test_defaults.py checks that this file and the code agree). The demo preset: the
+# paper's rig (two Basler acA1920-40gc, 12 mm lenses, 165 mm baseline, an XGIMI Z6X-like DLP LED
+# projector) at 1/3 resolution (640x400), with the realistic camera optics and projector device on.
+# Regenerate it with `python -m synth.config --write-default render_configs/default.yaml`.
+"""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m synth.config", description="Print or write the built-in defaults.")
+    parser.add_argument("--write-default", metavar="YAML", type=Path, help="write the documented defaults there")
+    args = parser.parse_args(argv)
+    text = DEFAULT_CONFIG_HEADER + documented_yaml(GenerateConfig()) + "\n"
+    if args.write_default is None:
+        print(text, end="")
+    else:
+        args.write_default.write_text(text, encoding="utf-8")
+        print(args.write_default)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -55,17 +55,21 @@ def model_at(root: type[BaseModel], loc: Sequence[str | int]) -> type[BaseModel]
 
 
 def validation_error_to_config_error(
-    exc: ValidationError, root: type[BaseModel], source: str = "", prefix: tuple[str, ...] = ()
+    exc: ValidationError, root: type[BaseModel], source: str = "", prefix: tuple[str, ...] = (),
+    moved: dict[str, str] | None = None,
 ) -> ConfigError:
     """A pydantic error as a :class:`ConfigError` naming each key path (``render.projector_spp``),
     with the offending value and, for unknown keys, the closest valid key. ``prefix`` is the key
-    path of ``root`` inside a larger file (e.g. ``("pattern",)``)."""
+    path of ``root`` inside a larger file (e.g. ``("pattern",)``); ``moved`` maps key paths of an
+    earlier schema to where they went (``camera.sensor.f_number`` -> ``camera.optics.f_number``)."""
     lines = []
     for err in exc.errors():
         loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
         path = ".".join(str(p) for p in (*prefix, *loc)) or "<root>"
         msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden" and loc:
+        if err["type"] == "extra_forbidden" and loc and moved and path in moved:
+            msg = f"this key moved: use {moved[path]}"
+        elif err["type"] == "extra_forbidden" and loc:
             parent = model_at(root, loc[:-1])
             if parent is not None:
                 close = difflib.get_close_matches(str(loc[-1]), list(parent.model_fields), n=1, cutoff=0.5)

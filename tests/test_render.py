@@ -108,14 +108,18 @@ def _wrapped(x: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def rig():
-    return build_rig(RigConfig(resolution_scale=SCALE), PROJ_W, PROJ_H)
+    # the ideal projector (pinhole lens): these are the closed forms of round one's renderer; the
+    # projector device and its thin lens are tested in tests/test_projector.py
+    return build_rig(RigConfig(resolution_scale=SCALE, projector={"optics": {"model": "pinhole"}}), PROJ_W, PROJ_H)
 
 
 @pytest.fixture(scope="module")
 def white_planes(rig, spectral_inputs):
     """plane_scene(Z) under a fully white pattern, both passes, for each Z in DEPTHS_M."""
     white = np.ones((PROJ_H, PROJ_W, 3), np.float32)
-    cfg = RenderConfig(projector_spp=4, ambient_spp=16)
+    # round one's renderer settings (the ldsampler's stratification makes this uniform plane exact to
+    # 1e-4; multijitter leaves 3e-4 of spectral Monte Carlo noise on a few pixels)
+    cfg = RenderConfig(projector_spp=4, ambient_spp=16, projector_spectral="exact", sampler="ldsampler")
     out = {}
     for z in DEPTHS_M:
         spec = plane_scene(z)
@@ -138,7 +142,7 @@ def phase_renders(rig, spectral_inputs):
     out = {}
     for spp in PHASE_SPP:
         t0 = time.perf_counter()
-        out[spp] = render_sample(spec, rig, pattern.rgb, spectral_inputs, RenderConfig(projector_spp=spp), seed=3, passes=("projector",))
+        out[spp] = render_sample(spec, rig, pattern.rgb, spectral_inputs, RenderConfig(projector_spp=spp, projector_spectral="exact"), seed=3, passes=("projector",))
         print(f"phase plane spp={spp}: {time.perf_counter() - t0:.2f} s")
     return pattern, out
 
@@ -148,7 +152,7 @@ def example_renders(rig, spectral_inputs):
     """scenes/example_000.yaml: seed 7 twice and seed 8 once."""
     spec = load_scene(REPO_ROOT / "scenes" / "example_000.yaml")
     pattern = make_pattern(PatternConfig(width_px=PROJ_W, height_px=PROJ_H))
-    cfg = RenderConfig(projector_spp=4, ambient_spp=4)
+    cfg = RenderConfig(projector_spp=4, ambient_spp=4, projector_spectral="exact")
     out = {}
     for key, seed in (("a", 7), ("a_again", 7), ("b", 8)):
         t0 = time.perf_counter()
@@ -482,5 +486,5 @@ def test_ldsampler_spp_must_be_a_power_of_four():
 
     for bad in (1, 2, 8, 12):
         with pytest.raises(ValidationError, match="power of four"):
-            RenderConfig(projector_spp=bad)
+            RenderConfig(projector_spp=bad, sampler="ldsampler")
     RenderConfig(projector_spp=1, ambient_spp=1, sampler="independent")

@@ -43,9 +43,9 @@ def bench_graycode(tmp_dir: str | Path, scales: tuple[float, ...] = (SMALL_SCALE
         write_result(Path(tmp_dir) / f"scale_{s:.4g}", result, renders, gc)
         if keep is not None:
             keep[f"{s:.4g}"] = (ctx, result, renders)
-        sensors, isps = camera_configs(ctx, {"ambient_level": 2.0})
+        setups = camera_configs(ctx, {"ambient_level": 2.0})
         t1 = time.perf_counter()
-        measure(renders, sensors, isps, "projector", gc, ctx.rig, seed)
+        measure(renders, setups, ctx.projector_white, gc, ctx.rig, seed)
         sweep_point_s = time.perf_counter() - t1
         ideal = measure(renders, *camera_configs(ctx), "projector", gc.model_copy(update={"capture": "ideal"}), ctx.rig, seed)
         c = result.cost

@@ -125,6 +125,7 @@ def bench_sweep(tmp_dir: Path, repeats: int = 3) -> dict[str, Any]:
     from synth.camera.pipeline import resolve_illuminant
     from synth.camera.isp import process_raw
     from synth.camera.sensor import simulate_raw
+    from synth.dataset.writer import context_for
     from synth.dataset.sweep import (
         develop_variant_sample,
         make_plan,
@@ -159,13 +160,15 @@ def bench_sweep(tmp_dir: Path, repeats: int = 3) -> dict[str, Any]:
     steady = runs[1:]
 
     cfg = variant.config
-    sensor, isp = cfg.camera.sensors()[0], cfg.camera.isps()[0]
-    illum = resolve_illuminant(cfg.camera.wb_illuminant, inputs.illuminant_ambient)
+    ctx = context_for(cfg)
+    setup = ctx.camera_setups()[0]
+    sensor, isp = setup.sensor, setup.isp
+    illum = resolve_illuminant(cfg.camera.wb_illuminant, inputs.illuminant_ambient, ctx.projector_white)
     rng = np.random.default_rng(0)
     raw_holder: dict[str, np.ndarray] = {}
 
     def run_sensor() -> None:
-        raw_holder["raw"] = simulate_raw(inputs.projector[0], inputs.ambient[0], sensor, rng)[0]
+        raw_holder["raw"] = simulate_raw(inputs.projector[0], inputs.ambient[0], sensor, rng, setup.etendue_m2_sr)[0]
 
     sensor_s = _median_time(run_sensor, repeats)
     isp_s = _median_time(lambda: process_raw(raw_holder["raw"], sensor, isp, illum), repeats)

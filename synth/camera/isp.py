@@ -145,15 +145,41 @@ def _colour():
     return colour
 
 
-def illuminant_spectrum(name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Relative SPD on the 5 nm grid: a colour-science illuminant (``"D65"``, ``"A"``, ...) or
-    ``"projector"`` (the sum of the projector primaries at equal power, i.e. its full white)."""
+@dataclass(frozen=True)
+class ProjectorWhite:
+    """The projector's full white as an illuminant: ``Σ_k w_k SPD_k(λ)``, with ``SPD_k`` the
+    primaries of the table ``spds`` (each integrating to 1) and ``w_k`` the radiant power each
+    primary actually emits at full drive (``rig.projector.power_w`` times the device's gains), W.
+    This is the light a neutral surface under the projector reflects, so the ``illuminant`` white
+    balance and the fitted CCM made for it keep that surface neutral."""
+
+    spds: str
+    power_w: tuple[float, float, float]
+
+    def __str__(self) -> str:
+        return f"projector white ({self.spds}, power_w {[round(p, 6) for p in self.power_w]})"
+
+
+Illuminant = str | ProjectorWhite
+"""A colour-science illuminant name (``"D65"``, ``"A"``, ...) or the projector's white."""
+
+
+def illuminant_spectrum(illuminant: Illuminant) -> tuple[np.ndarray, np.ndarray]:
+    """Relative SPD on the 5 nm grid: a colour-science illuminant (``"D65"``, ``"A"``, ...) or a
+    :class:`ProjectorWhite`. The bare name ``"projector"`` (no powers known) is the shipped
+    primaries at the default rig's powers."""
     from synth.rig import spectra
 
-    if name == "projector":
-        t = spectra.projector_spds()
-        return t.wavelength_nm, t.values.sum(axis=1)
-    return spectra.illuminant_sd(name)
+    if illuminant == "projector":
+        illuminant = ProjectorWhite("projector_led_approx", DEFAULT_PROJECTOR_POWER_W)
+    if isinstance(illuminant, ProjectorWhite):
+        t = spectra.projector_spds(illuminant.spds)
+        return t.wavelength_nm, t.values @ np.asarray(illuminant.power_w, dtype=np.float64)
+    return spectra.illuminant_sd(illuminant)
+
+
+#: rig.projector.power_w of the default rig (W), for the bare illuminant name "projector"
+DEFAULT_PROJECTOR_POWER_W = (0.35, 0.45, 0.30)
 
 
 @dataclass(frozen=True)
@@ -195,7 +221,7 @@ class CcmFit:
 
 
 @functools.lru_cache(maxsize=64)
-def illuminant_wb_gains(qe_name: str, illuminant: str) -> tuple[float, float, float]:
+def illuminant_wb_gains(qe_name: str, illuminant: Illuminant) -> tuple[float, float, float]:
     """WB gains (g_R, 1, g_B) that make the camera's response to a perfect white diffuser
     under ``illuminant`` neutral. Camera response k = Σ E(λ) QE_k(λ) λ Δλ (photon counting)."""
     from synth.rig import spectra
@@ -211,7 +237,7 @@ def illuminant_wb_gains(qe_name: str, illuminant: str) -> tuple[float, float, fl
 @functools.lru_cache(maxsize=64)
 def fit_ccm(
     qe_name: str = "camera_qe_imx249_approx",
-    illuminant: str = "D65",
+    illuminant: Illuminant = "D65",
     chart: str = "BabelColor Average",
     white_preserving: bool = True,
 ) -> CcmFit:
@@ -265,7 +291,7 @@ def fit_ccm(
     )
     return CcmFit(
         qe_name=qe_name,
-        illuminant=illuminant,
+        illuminant=str(illuminant),
         chart=chart,
         method=f"{method}, 3 terms" + (", white-preserving" if white_preserving else ""),
         white_preserving=white_preserving,
@@ -284,7 +310,10 @@ def fit_ccm(
 class IspConfig(StrictModel):
     """ISP stage of one camera (left and right may differ)."""
 
-    demosaic: str = Field("ea", description="Demosaicing method, a key of DEMOSAICERS.")
+    demosaic: str = Field(
+        "bilinear", description="Demosaicing method, a key of DEMOSAICERS. The default is linear (like a "
+        "machine-vision camera's basic debayering): OpenCV's edge-aware 'ea' is not, and on a high-contrast "
+        "speckle (a gamma projector's) it shifted the mean R/G and B/G of a grey plane by 5 % (measured)")
     white_balance: str = Field(
         "illuminant", description="White balance method, a key of WHITE_BALANCES."
     )
@@ -304,7 +333,12 @@ class IspConfig(StrictModel):
     exposure_scale: float = Field(
         1.0, gt=0, description="Digital gain before the tone curve (1 = raw full scale -> 255)."
     )
-    tone: str = Field("srgb", description="Tone curve, a key of TONE_CURVES.")
+    tone: str = Field(
+        "linear", description="Tone curve, a key of TONE_CURVES. The default 'linear' is what a machine-vision "
+        "camera delivers unless its gamma is switched on (Basler: Gamma 1.0), and it keeps the 8-bit means "
+        "proportional to the light (the mean colour of a grey plane under the speckle is neutral); 'srgb' "
+        "gives display-referred images (through the concave curve, a speckle's 8-bit mean colour then depends "
+        "on each channel's modulation, up to 5 % on a grey plane under the default projector, measured)")
     gamma: float = Field(2.2, gt=0, description="Exponent of tone='gamma' (y = x^(1/gamma)).")
 
     @field_validator("demosaic")
@@ -354,24 +388,24 @@ class IspConfig(StrictModel):
 # ------------------------------------------------------------------------------------------
 
 #: ``fn(rgb [H, W, 3] linear, isp_cfg, illuminant) -> gains (3,)``
-WHITE_BALANCES: Registry[Callable[[F32Array, IspConfig, str], np.ndarray]] = Registry(
+WHITE_BALANCES: Registry[Callable[[F32Array, IspConfig, Illuminant], np.ndarray]] = Registry(
     "white balance method"
 )
 
 
 @WHITE_BALANCES.register("none")
-def _wb_none(rgb: F32Array, cfg: IspConfig, illuminant: str) -> np.ndarray:
+def _wb_none(rgb: F32Array, cfg: IspConfig, illuminant: Illuminant) -> np.ndarray:
     return np.ones(3)
 
 
 @WHITE_BALANCES.register("fixed")
-def _wb_fixed(rgb: F32Array, cfg: IspConfig, illuminant: str) -> np.ndarray:
+def _wb_fixed(rgb: F32Array, cfg: IspConfig, illuminant: Illuminant) -> np.ndarray:
     assert cfg.wb_gains is not None  # guaranteed by IspConfig validation
     return np.asarray(cfg.wb_gains, dtype=np.float64)
 
 
 @WHITE_BALANCES.register("grey_world")
-def _wb_grey_world(rgb: F32Array, cfg: IspConfig, illuminant: str) -> np.ndarray:
+def _wb_grey_world(rgb: F32Array, cfg: IspConfig, illuminant: Illuminant) -> np.ndarray:
     # Unsaturated pixels only would be better on clipped highlights; the mean is cheap and
     # standard. Gains normalise G to 1.
     means = rgb.reshape(-1, 3).mean(axis=0, dtype=np.float64)
@@ -381,21 +415,21 @@ def _wb_grey_world(rgb: F32Array, cfg: IspConfig, illuminant: str) -> np.ndarray
 
 
 @WHITE_BALANCES.register("illuminant")
-def _wb_illuminant(rgb: F32Array, cfg: IspConfig, illuminant: str) -> np.ndarray:
+def _wb_illuminant(rgb: F32Array, cfg: IspConfig, illuminant: Illuminant) -> np.ndarray:
     return np.asarray(illuminant_wb_gains(cfg.camera_qe, illuminant))
 
 
 #: ``fn(isp_cfg, illuminant) -> (matrix 3x3, info)``
-CCMS: Registry[Callable[[IspConfig, str], tuple[np.ndarray, dict[str, Any]]]] = Registry("CCM")
+CCMS: Registry[Callable[[IspConfig, Illuminant], tuple[np.ndarray, dict[str, Any]]]] = Registry("CCM")
 
 
 @CCMS.register("identity")
-def _ccm_identity(cfg: IspConfig, illuminant: str) -> tuple[np.ndarray, dict[str, Any]]:
+def _ccm_identity(cfg: IspConfig, illuminant: Illuminant) -> tuple[np.ndarray, dict[str, Any]]:
     return np.eye(3), {"method": "identity", "matrix": np.eye(3).tolist()}
 
 
 @CCMS.register("fitted")
-def _ccm_fitted(cfg: IspConfig, illuminant: str) -> tuple[np.ndarray, dict[str, Any]]:
+def _ccm_fitted(cfg: IspConfig, illuminant: Illuminant) -> tuple[np.ndarray, dict[str, Any]]:
     fit = fit_ccm(cfg.camera_qe, illuminant, cfg.ccm_chart, cfg.ccm_white_preserving)
     return np.asarray(fit.matrix), fit.as_dict()
 
@@ -476,7 +510,8 @@ def process_raw(
     raw_u16: U16Array,
     sensor_cfg: SensorConfig,
     isp_cfg: IspConfig,
-    illuminant_name: str = "D65",
+    illuminant_name: Illuminant = "D65",
+    resample: Callable[[F32Array], F32Array] | None = None,
 ) -> tuple[U8Array, F32Array, dict[str, Any]]:
     """Raw Bayer DN -> (display RGB, linear RGB, info).
 
@@ -490,7 +525,10 @@ def process_raw(
         ISP methods and parameters.
     illuminant_name
         Scene illuminant for the ``illuminant`` WB and the ``fitted`` CCM: a colour-science
-        name (``"D65"``, ``"A"``, ...) or ``"projector"``.
+        name (``"D65"``, ``"A"``, ...) or a :class:`ProjectorWhite`.
+    resample
+        A geometric resampling of the linear RGB after WB and CCM and before the tone curve:
+        the stereo pipeline's rectification (:func:`synth.camera.optics.rectify`). None: none.
 
     Returns
     -------
@@ -526,11 +564,13 @@ def process_raw(
         h, w, _ = rgb.shape
         rgb = (rgb.reshape(-1, 3) @ m.T.astype(np.float32)).reshape(h, w, 3)
 
+    if resample is not None:
+        rgb = resample(rgb)
     rgb_u8 = linear_to_u8(rgb, isp_cfg.tone, isp_cfg.gamma, isp_cfg.exposure_scale)
     info: dict[str, Any] = {
         "stage": "isp",
         "config": isp_cfg.model_dump(mode="json"),
-        "illuminant": illuminant_name,
+        "illuminant": str(illuminant_name),
         "black_level_dn": black,
         "full_scale_dn": full_scale,
         "bayer_pattern": sensor_cfg.bayer_pattern,

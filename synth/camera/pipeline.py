@@ -1,4 +1,4 @@
-"""Linear passes -> camera images: sensor, ISP and PPN of both cameras.
+"""Linear passes -> camera images: optics, sensor, ISP, rectification and PPN of both cameras.
 
 This is the only function ``synth generate`` and ``synth sweep`` call to turn stored linear
 passes into images, so a sweep variant equals, bit for bit, what ``generate`` writes with the
@@ -7,21 +7,72 @@ same parameters and seeds. It never calls Mitsuba.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from synth.camera.isp import IspConfig, process_raw
+from synth.camera.isp import Illuminant, IspConfig, process_raw
+from synth.camera.optics import optical_image, optics_plan, rectify
 from synth.camera.ppn import PpnConfig, PpnResult, ppn, ppn_to_u8
-from synth.camera.sensor import SensorConfig, simulate_raw
+from synth.camera.sensor import SensorConfig, pixel_etendue_m2_sr, simulate_raw
+from synth.rig.geometry import PinholeCamera
+from synth.rig.lens import CameraOpticsConfig, working_f_number
+from synth.rig.projector import ProjectorSequenceConfig, sequence_gains
+
+
+@dataclass(frozen=True)
+class CameraSetup:
+    """One camera as its stages see it: the render-resolution intrinsics (and pixel pitch) of the
+    rig, the lens, the sensor, the ISP, the camera's QE table (for the lens's wavelengths), and the
+    parts of the projector that act after the render: its per-primary gains and colour sequence
+    (:mod:`synth.rig.projector`)."""
+
+    camera: PinholeCamera
+    optics: CameraOpticsConfig
+    sensor: SensorConfig
+    isp: IspConfig
+    qe_name: str
+    projector_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    sequence: ProjectorSequenceConfig | None = None
+
+    @property
+    def exposure_quantum_s(self) -> float | None:
+        """Anti-flicker quantum of auto exposure (``sensor.auto_exposure_sync``) for a projector
+        with a colour sequence; None without one, or with ``free``."""
+        seq, sync = self.sequence, self.sensor.auto_exposure_sync
+        if not self.sensor.auto_exposure or sync == "free" or seq is None or seq.model == "continuous":
+            return None
+        return seq.cycle_s if sync == "projector_cycle" else 1.0 / seq.frame_rate_hz
+
+    def primary_gains(self, start_phase: float) -> Callable[[float], np.ndarray] | None:
+        """exposure_s -> the gain of each projector primary (device gain x colour-sequence share),
+        or None when every gain is 1 at any exposure (no per-primary work at all)."""
+        gain = np.asarray(self.projector_gain, dtype=np.float64)
+        seq = self.sequence
+        if (seq is None or seq.model == "continuous") and np.all(gain == 1.0):
+            return None
+        if seq is None:
+            return lambda exposure_s: gain
+        return lambda exposure_s: gain * sequence_gains(seq, exposure_s, start_phase)
+
+    @property
+    def etendue_m2_sr(self) -> float:
+        """Of one render pixel: its area (a bin of native pixels, see
+        :func:`synth.rig.geometry.build_rig`), the working f-number (the thin lens focused at
+        ``focus_distance_m``; the pinhole model is focused at infinity) and the transmittance."""
+        o = self.optics
+        n = working_f_number(o.f_number, self.camera.focal_length_mm, o.focus_distance_m) if o.thin_lens else o.f_number
+        return pixel_etendue_m2_sr(self.camera.pixel_pitch_um, n, o.transmittance)
 
 
 @dataclass(frozen=True)
 class CameraImages:
     raw_u16: np.ndarray  # [H, W] Bayer DN
     rgb_u8: np.ndarray  # [H, W, 3] display-referred
-    linear_rgb: np.ndarray  # [H, W, 3] after demosaic/WB/CCM, 1.0 = raw full scale
+    linear_rgb: np.ndarray  # [H, W, 3] after demosaic/WB/CCM and rectification, 1.0 = raw full scale
     ppn: PpnResult
     ppn_u8: np.ndarray  # [H, W, 3] network-ready encoding
     info: dict[str, Any]
@@ -32,35 +83,62 @@ def temporal_noise_rng(sample_seed: int, camera: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(sample_seed), 3, int(camera)]))
 
 
-def resolve_illuminant(setting: str, ambient_illuminant: str) -> str:
-    """The WB/CCM illuminant: ``"ambient"`` -> the scene's ambient illuminant name."""
-    return ambient_illuminant if setting == "ambient" else setting
+def resolve_illuminant(setting: str, ambient_illuminant: str, projector_white: Illuminant) -> Illuminant:
+    """The WB/CCM illuminant: ``"ambient"`` -> the scene's ambient illuminant name,
+    ``"projector"`` -> the projector's actual white (its primaries at the powers they emit)."""
+    if setting == "ambient":
+        return ambient_illuminant
+    if setting == "projector":
+        return projector_white
+    return setting
+
+
+def sequence_start_phase(sample_seed: int, seq: ProjectorSequenceConfig | None) -> float:
+    """Where in the projector's frame the exposure of a sample starts (fraction of a frame): the
+    configured ``start_phase``, else uniform from the sample seed (stream 11). The two cameras
+    are triggered together, so they share it."""
+    if seq is not None and seq.start_phase is not None:
+        return float(seq.start_phase)
+    return float(np.random.default_rng(np.random.SeedSequence([int(sample_seed), 11])).random())
 
 
 def develop_camera(
     proj: np.ndarray,
     amb: np.ndarray,
-    sensor: SensorConfig,
-    isp: IspConfig,
+    setup: CameraSetup,
     ppn_cfg: PpnConfig,
-    illuminant: str,
+    illuminant: Illuminant,
     rng: np.random.Generator,
+    primaries: np.ndarray | None = None,
+    start_phase: float = 0.0,
 ) -> CameraImages:
-    """One camera: linear passes (QE-weighted photon radiance, [H, W, 3]) -> raw -> RGB -> PPN.
+    """One camera: linear passes (QE-weighted photon radiance, [H, W, 3], the ideal rectified
+    image; ``primaries``: the projector pass split by primary, [3, H, W, 3]) -> optical image on
+    the raw sensor (with the projector's per-primary gains for this exposure) -> raw -> ISP linear
+    RGB -> rectified -> PPN.
 
-    PPN runs on the ISP's linear output (before the tone curve), which is where the three-step
-    model I = a + b cos(φ + shift) holds.
+    PPN runs on the rectified linear output of the ISP (before the tone curve), which is where
+    the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes.
     """
-    raw, s_info = simulate_raw(proj, amb, sensor, rng)
-    rgb_u8, linear, i_info = process_raw(raw, sensor, isp, illuminant)
+    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
+    lens = functools.partial(optical_image, plan=plan) if plan.forms_image else None
+    gains = setup.primary_gains(start_phase)
+    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr, lens, primaries, gains,
+                               setup.exposure_quantum_s)
+    if gains is not None:
+        s_info["projector_sequence"] = {"start_phase": start_phase, "model": setup.sequence.model if setup.sequence else None,
+                                        "device_gain": list(setup.projector_gain)}
+    resample = None if plan.rect_maps is None else functools.partial(rectify, plan=plan)
+    rgb_u8, linear, i_info = process_raw(raw, setup.sensor, setup.isp, illuminant, resample)
     p = ppn(linear, ppn_cfg)
     p_u8 = ppn_to_u8(p, ppn_cfg.encoding, ppn_cfg.modulation_full_scale)
     info = {
+        "optics": plan.info(),
         "sensor": s_info,
         "isp": i_info,
-        "ppn": {**p.info(), "encoding": ppn_cfg.encoding, "input": "isp linear output (before tone curve)",
+        "ppn": {**p.info(), "encoding": ppn_cfg.encoding, "input": "isp linear output (before tone curve), rectified",
                 "config": ppn_cfg.model_dump(mode="json")},
-        "illuminant_for_wb_ccm": illuminant,
+        "illuminant_for_wb_ccm": str(illuminant),
     }
     return CameraImages(raw, rgb_u8, linear, p, p_u8, info)
 
@@ -68,19 +146,23 @@ def develop_camera(
 def develop_pair(
     proj: tuple[np.ndarray, np.ndarray],
     amb: tuple[np.ndarray, np.ndarray],
-    sensors: tuple[SensorConfig, SensorConfig],
-    isps: tuple[IspConfig, IspConfig],
+    setups: tuple[CameraSetup, CameraSetup],
     ppn_cfg: PpnConfig,
-    illuminant: str,
+    illuminant: Illuminant,
     sample_seed: int,
+    primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
 ) -> tuple[CameraImages, CameraImages]:
     """Both cameras, in two threads: numpy's random generators, OpenCV and most numpy kernels
     release the GIL, and each camera has its own generator, so the result does not depend on
-    the threading (same arrays as a sequential run)."""
+    the threading (same arrays as a sequential run). Both exposures start at the same phase of
+    the projector's colour sequence (:func:`sequence_start_phase`)."""
     from concurrent.futures import ThreadPoolExecutor
 
+    phase = sequence_start_phase(sample_seed, setups[0].sequence)
+
     def one(i: int) -> CameraImages:
-        return develop_camera(proj[i], amb[i], sensors[i], isps[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i))
+        return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
+                              primaries[i], phase)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         return tuple(pool.map(one, range(2)))  # type: ignore[return-value]

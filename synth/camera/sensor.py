@@ -7,7 +7,9 @@ colour filter array (the overlap of the QE curves) is therefore already inside t
 module adds, in order,
 
 1. :func:`passes_to_electrons`: ``signal = projector_gain * P + ambient_level * A`` and the
-   conversion to mean electrons with the thin-lens etendue of one pixel (:func:`etendue_m2_sr`);
+   conversion to mean electrons with the etendue of one pixel behind the lens
+   (:func:`pixel_etendue_m2_sr`; the optics stage, :mod:`synth.camera.optics`, forms the optical
+   image in between: blur, aberrations, distortion, vignetting);
 2. :func:`apply_crosstalk`: an extra 3x3 channel mixing (linear in the response, so a sweep needs
    no re-render);
 3. :func:`bayer_mosaic`: one channel per pixel after the colour filter layout;
@@ -69,28 +71,36 @@ DEFAULT_GAIN_DN_PER_E = (4095.0 - DEFAULT_BLACK_LEVEL_DN) / DEFAULT_SATURATION_E
 class SensorConfig(StrictModel):
     """Sensor stage: electron conversion, crosstalk, Bayer layout and the EMVA 1288 noise model.
 
-    The default exposure (10 ms) puts a white Lambertian plane at 1 m under the default rig's
+    The light collection (pixel area, f-number, lens transmittance) is not part of this config:
+    the pixel pitch is the rig's (``rig.camera.pixel_pitch_um``, scaled by the resolution scale),
+    the f-number and the transmittance are the lens's (``camera.optics``); the caller passes the
+    resulting etendue (:func:`pixel_etendue_m2_sr`). By default the exposure is metered per frame
+    (``auto_exposure``, capped at 50 ms), as the presets always did: pixels binned at a
+    resolution scale collect (1/s)² a native pixel's light, so no fixed exposure suits every
+    scale. For reference, 10 ms puts a white Lambertian plane at 1 m under the default rig's
     projector at full drive (1.1 W optical over its 0.39 m² field at 1 m, throw ratio 1.2, the
-    primaries of ``spectra/projector_led_approx.csv``) at about a third of the full well in G
-    (photon radiance ≈ 7e17 photons s^-1 m^-2 sr^-1, ≈ 1.06e6 e-/s at f/4), so that objects at
-    the near end of the working range (0.5-0.6 m) stay below saturation. Use
-    :func:`exposure_for_fraction` to re-derive it for another projector.
+    primaries of ``spectra/projector_led_approx.csv``) at about a third of the full well in G for a
+    native 5.86 µm pixel at f/4 (photon radiance ≈ 7e17 photons s^-1 m^-2 sr^-1, ≈ 1.06e6 e-/s).
+    Use :func:`exposure_for_fraction` to derive a fixed exposure for another projector or lens.
     """
 
-    # --- optics and electron conversion ---------------------------------------------------
-    exposure_s: float = Field(0.01, gt=0, description="Exposure (integration) time, s (the fixed one, or the cap of auto exposure).")
+    # --- electron conversion (the lens and the pixel area come from the optics and the rig) ---
+    exposure_s: float = Field(0.05, gt=0, description="Exposure (integration) time, s: the fixed one, or the cap of "
+                              "auto exposure (the default: 50 ms at most).")
     auto_exposure: bool = Field(
-        False,
+        True,
         description="Choose the exposure per frame from the linear passes, as a camera's auto exposure does: "
         "the auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e, "
         "capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.",
     )
     auto_exposure_percentile: float = Field(99.0, gt=0, le=100, description="Percentile of the pixel signal that is metered.")
     auto_exposure_target: float = Field(0.8, gt=0, le=1, description="Metered signal as a fraction of saturation_e.")
-    f_number: float = Field(4.0, gt=0, description="Lens working f-number N (thin lens).")
-    pixel_pitch_um: float = Field(5.86, gt=0, description="Square pixel pitch, µm (IMX249).")
-    lens_transmittance: float = Field(
-        0.9, gt=0, le=1, description="Lens transmittance (unitless, spectrally flat)."
+    auto_exposure_sync: Literal["free", "projector_cycle", "projector_frame"] = Field(
+        "projector_cycle",
+        description="Anti-flicker: round the metered exposure down to a whole number (at least one) of the "
+        "projector's colour cycles or frames (rig.projector.sequence), so that a DLP colour sequence delivers "
+        "every primary in full; 'free': any exposure (the sequence then unbalances the primaries). Fixed "
+        "exposures (auto_exposure off) are used as given.",
     )
     projector_gain: float = Field(
         1.0, ge=0, description="Scale of the projector pass (projector power relative to render)."
@@ -195,18 +205,18 @@ class SensorConfig(StrictModel):
 # ------------------------------------------------------------------------------------------
 
 
-def etendue_m2_sr(cfg: SensorConfig) -> float:
-    """Etendue of one pixel, m² sr: ``A_pix * π / (4 N²) * τ_lens``.
+def pixel_etendue_m2_sr(pixel_pitch_um: float, f_number: float, transmittance: float = 1.0) -> float:
+    """Etendue of one square pixel behind a lens, m² sr: ``A_pix · π / (4 N²) · τ``.
 
-    Approximation: thin lens focused at infinity, on-axis (no cos⁴ fall-off, no vignetting), so
-    the image-side solid angle of the exit pupil is π/(4 N²) and irradiance E = L π τ/(4 N²).
-    For objects at 1 m and f ≈ 8-16 mm the magnification correction (1+m)² is < 3 %.
+    ``N`` is the image-side (working) f-number (see :func:`synth.rig.lens.working_f_number`) and
+    the formula is the on-axis irradiance ``E = L π τ / (4 N²)``; off-axis fall-off is the
+    relative illumination of the optics stage (:mod:`synth.camera.optics`).
 
-    >>> round(etendue_m2_sr(SensorConfig()) * 1e12, 4)
+    >>> round(pixel_etendue_m2_sr(5.86, 4.0, 0.9) * 1e12, 4)
     1.5171
     """
-    pixel_area_m2 = (cfg.pixel_pitch_um * 1e-6) ** 2
-    return pixel_area_m2 * math.pi / (4.0 * cfg.f_number**2) * cfg.lens_transmittance
+    pixel_area_m2 = (pixel_pitch_um * 1e-6) ** 2
+    return pixel_area_m2 * math.pi / (4.0 * f_number**2) * transmittance
 
 
 def _check_pass(name: str, a: npt.ArrayLike) -> np.ndarray:
@@ -221,7 +231,7 @@ def _check_pass(name: str, a: npt.ArrayLike) -> np.ndarray:
 
 
 def passes_to_electrons(
-    proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig
+    proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float
 ) -> F32Array:
     """Mean photo-electrons per pixel and channel.
 
@@ -231,7 +241,9 @@ def passes_to_electrons(
         float [H, W, 3], QE-weighted photon radiance (R, G, B), photons s^-1 m^-2 sr^-1; either
         may be None (treated as zero), not both.
     cfg
-        Uses ``projector_gain``, ``ambient_level``, ``exposure_s`` and the etendue fields.
+        Uses ``projector_gain``, ``ambient_level`` and ``exposure_s``.
+    etendue_m2_sr
+        Of one pixel (:func:`pixel_etendue_m2_sr`).
 
     Returns
     -------
@@ -239,7 +251,7 @@ def passes_to_electrons(
     """
     if proj is None and amb is None:
         raise ConfigError("passes_to_electrons: give at least one of proj, amb")
-    scale = etendue_m2_sr(cfg) * cfg.exposure_s
+    scale = etendue_m2_sr * cfg.exposure_s
     out: np.ndarray | None = None
     for name, a, g in (("proj", proj, cfg.projector_gain), ("amb", amb, cfg.ambient_level)):
         if a is None:
@@ -258,13 +270,13 @@ def passes_to_electrons(
 
 
 def exposure_for_fraction(
-    signal_photon_radiance: float, cfg: SensorConfig, fraction: float = 0.6
+    signal_photon_radiance: float, cfg: SensorConfig, etendue_m2_sr: float, fraction: float = 0.6
 ) -> float:
     """Exposure (s) that puts a pixel of the given QE-weighted photon radiance (photons s^-1
     m^-2 sr^-1, already scaled by the gains) at ``fraction`` of the saturation capacity."""
     if not signal_photon_radiance > 0:
         raise ConfigError("signal_photon_radiance must be > 0")
-    return fraction * cfg.saturation_e / (signal_photon_radiance * etendue_m2_sr(cfg))
+    return fraction * cfg.saturation_e / (signal_photon_radiance * etendue_m2_sr)
 
 
 # ------------------------------------------------------------------------------------------
@@ -478,11 +490,21 @@ def electrons_to_dn(
     return e.astype(np.uint16)
 
 
+OpticsFn = Callable[[F32Array], F32Array]
+"""The optical image formation of the lens (:func:`synth.camera.optics.optical_image`): mean
+electron rate [H, W, 3] of the ideal rectified image -> of the raw sensor."""
+
+
 def simulate_raw(
     proj: FloatArray | None,
     amb: FloatArray | None,
     cfg: SensorConfig,
     rng: np.random.Generator | None,
+    etendue_m2_sr: float,
+    optics: OpticsFn | None = None,
+    primaries: FloatArray | None = None,
+    primary_gains: Callable[[float], np.ndarray] | None = None,
+    exposure_quantum_s: float | None = None,
 ) -> tuple[U16Array, dict[str, Any]]:
     """Linear passes -> raw Bayer DN for one camera and one frame.
 
@@ -494,15 +516,47 @@ def simulate_raw(
         Sensor config.
     rng
         Temporal noise source (seed it from the sample seed and the camera index).
+    etendue_m2_sr
+        Of one pixel (:func:`pixel_etendue_m2_sr`: pixel area, working f-number, transmittance).
+    optics
+        The lens between the scene and the sensor, applied to the mean electron rate before the
+        exposure is metered (blur, aberrations, distortion, vignetting); None = ideal lens (the
+        electrons are computed exactly as without an optics stage).
+    primaries, primary_gains
+        The projector pass split by primary (float [3, H, W, 3], summing to ``proj``) and a
+        function of the exposure time returning a gain per primary (the DLP colour sequence and
+        the device's gains, :func:`synth.rig.projector.sequence_gains`): the exposure is metered
+        on the average light (gains 1), as a camera's auto exposure settles over frames, then the
+        frame integrates ``proj + Σ_k (g_k - 1) P_k``. None: no per-primary gains.
+    exposure_quantum_s
+        The anti-flicker quantum of auto exposure (a colour cycle or frame of the projector, see
+        ``auto_exposure_sync``); None: any exposure.
 
     Returns
     -------
     (raw uint16 [H, W] DN, info) where ``info`` records the parameters for meta.json.
     """
     metered: dict[str, Any] = {}
-    if cfg.auto_exposure:
-        cfg, metered = auto_exposed(proj, amb, cfg)
-    e_rgb = passes_to_electrons(proj, amb, cfg)
+    if optics is None and primary_gains is None:
+        if cfg.auto_exposure:
+            cfg, metered = auto_exposed(proj, amb, cfg, etendue_m2_sr)
+        e_rgb = passes_to_electrons(proj, amb, cfg, etendue_m2_sr)
+    else:
+        lens = optics if optics is not None else (lambda r: r)
+        per_second = cfg.model_copy(update={"exposure_s": 1.0})
+        rate = passes_to_electrons(proj, amb, per_second, etendue_m2_sr)
+        image = lens(rate)
+        if cfg.auto_exposure:
+            cfg, metered = metered_exposure(image, cfg, exposure_quantum_s)
+        if primary_gains is not None:
+            if primaries is None:
+                raise ConfigError("simulate_raw: per-primary gains need the projector pass split by primary")
+            g = np.asarray(primary_gains(cfg.exposure_s), dtype=np.float64)
+            metered["projector_primary_gains"] = g.tolist()
+            if np.any(g != 1.0):
+                delta = np.tensordot((g - 1.0).astype(np.float32), np.asarray(primaries, np.float32), axes=1)
+                image = lens(rate + passes_to_electrons(delta, None, per_second, etendue_m2_sr))
+        e_rgb = image * np.float32(cfg.exposure_s)
     e_rgb = apply_crosstalk(e_rgb, cfg)
     mosaic = bayer_mosaic(e_rgb, cfg.bayer_pattern)
     mosaic = apply_spatial_crosstalk(mosaic, cfg.spatial_crosstalk)
@@ -511,7 +565,7 @@ def simulate_raw(
         "stage": "sensor",
         "model": "EMVA 1288 linear",
         "config": cfg.model_dump(mode="json"),
-        "etendue_m2_sr": etendue_m2_sr(cfg),
+        "etendue_m2_sr": etendue_m2_sr,
         "crosstalk_matrix": crosstalk_matrix(cfg).tolist(),
         "full_scale_dn": cfg.full_scale_dn,
         "mean_signal_e": float(mosaic.mean(dtype=np.float64)),
@@ -522,14 +576,32 @@ def simulate_raw(
     return raw, info
 
 
-def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig) -> tuple[SensorConfig, dict[str, Any]]:
-    """The config with the metered exposure: ``auto_exposure_percentile`` of the mean electron
-    rate (after the channel crosstalk) times the exposure equals ``auto_exposure_target`` of the
-    full well, capped at ``cfg.exposure_s``. A function of the passes only (no noise)."""
-    rate = apply_crosstalk(passes_to_electrons(proj, amb, cfg.model_copy(update={"exposure_s": 1.0})), cfg)
-    metered_rate = float(np.percentile(rate, cfg.auto_exposure_percentile))
+def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None = None) -> tuple[SensorConfig, dict[str, Any]]:
+    """The config with the exposure auto exposure chooses for a mean electron rate [H, W, 3]
+    (e-/s, before the channel crosstalk): the ``auto_exposure_percentile`` of the crosstalked rate
+    lands at ``auto_exposure_target`` of the full well, capped at ``cfg.exposure_s``; with
+    ``quantum_s`` (anti-flicker, ``auto_exposure_sync``) rounded down to a whole number of quanta,
+    at least one unless the cap is shorter than one."""
+    metered_rate = float(np.percentile(apply_crosstalk(rate, cfg), cfg.auto_exposure_percentile))
     t = cfg.exposure_s
     if metered_rate > 0:
         t = min(cfg.exposure_s, cfg.auto_exposure_target * cfg.saturation_e / metered_rate)
-    return cfg.model_copy(update={"exposure_s": t}), {"auto_exposure": {"metered_e_per_s": metered_rate, "exposure_s": t,
-                                                                         "cap_s": cfg.exposure_s}}
+    info = {"metered_e_per_s": metered_rate, "exposure_s": t, "cap_s": cfg.exposure_s}
+    if quantum_s is not None:
+        # whole quanta, at least one, never above the cap; an exposure below one quantum cannot
+        # be synchronised and stays as metered (it then sees the colour sequence unbalanced)
+        n = max(1, math.floor(t / quantum_s + 1e-9))
+        if n * quantum_s <= cfg.exposure_s * (1 + 1e-12):
+            t = n * quantum_s
+        else:
+            n = 0
+        info.update({"exposure_s": t, "sync_quantum_s": quantum_s, "sync_quanta": n})
+    return cfg.model_copy(update={"exposure_s": t}), {"auto_exposure": info}
+
+
+def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig,
+                 etendue_m2_sr: float) -> tuple[SensorConfig, dict[str, Any]]:
+    """The config with the metered exposure: ``auto_exposure_percentile`` of the mean electron
+    rate (after the channel crosstalk) times the exposure equals ``auto_exposure_target`` of the
+    full well, capped at ``cfg.exposure_s``. A function of the passes only (no noise)."""
+    return metered_exposure(passes_to_electrons(proj, amb, cfg.model_copy(update={"exposure_s": 1.0}), etendue_m2_sr), cfg)

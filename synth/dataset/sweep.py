@@ -105,7 +105,7 @@ IMAGE_FILES = ("im{i}.png", "raw{i}.png", "ppn{i}.png", "ppn{i}.exr")
 DATASET_OWN_FILES = ("dataset.json", "config.yaml", "manifest.json", SWEEP_JSON)
 
 GENERATE_HINT = (
-    "it changes the geometry or the rendered passes, which a sweep reuses; "
+    "needs synth generate: it changes the geometry or the rendered passes, which a sweep reuses; "
     "render a new dataset with `synth generate --set {key}=...` instead"
 )
 
@@ -148,7 +148,10 @@ def _set(data: dict[str, Any], path: Path_, value: Any, key: str) -> None:
     set_path(data, path, copy.deepcopy(value), f"sweep key {key}")
 
 
-def _materialise_right(data: dict[str, Any], stage: Literal["sensor", "isp"]) -> None:
+Stage = Literal["sensor", "isp", "optics"]
+
+
+def _materialise_right(data: dict[str, Any], stage: Stage) -> None:
     """Make ``camera.<stage>_right`` explicit (the effective right camera) before changing it."""
     cam = data.setdefault("camera", {})
     if cam.get(f"{stage}_right") is not None:
@@ -158,11 +161,11 @@ def _materialise_right(data: dict[str, Any], stage: Literal["sensor", "isp"]) ->
     except Exception:  # noqa: BLE001 - the full validation of the variant reports it with key paths
         cam[f"{stage}_right"] = copy.deepcopy(cam.get(stage) or {})
         return
-    right = pipeline.sensors()[1] if stage == "sensor" else pipeline.isps()[1]
+    right = {"sensor": pipeline.sensors, "isp": pipeline.isps, "optics": pipeline.lenses}[stage]()[1]
     cam[f"{stage}_right"] = right.model_dump(mode="json")
 
 
-def _both(stage: Literal["sensor", "isp"]) -> Callable[[str, dict[str, Any]], list[Path_]]:
+def _both(stage: Stage) -> Callable[[str, dict[str, Any]], list[Path_]]:
     def resolve(rest: str, data: dict[str, Any]) -> list[Path_]:
         paths = [("camera", stage, *rest.split("."))]
         if _get(data, ("camera", f"{stage}_right")) is not None:
@@ -172,7 +175,7 @@ def _both(stage: Literal["sensor", "isp"]) -> Callable[[str, dict[str, Any]], li
     return resolve
 
 
-def _right(stage: Literal["sensor", "isp"]) -> Callable[[str, dict[str, Any]], list[Path_]]:
+def _right(stage: Stage) -> Callable[[str, dict[str, Any]], list[Path_]]:
     def resolve(rest: str, data: dict[str, Any]) -> list[Path_]:
         _materialise_right(data, stage)
         return [("camera", f"{stage}_right", *rest.split("."))]
@@ -200,6 +203,31 @@ def _fixed(field_name: str, generate_what: str) -> Callable[[str, dict[str, Any]
     return resolve
 
 
+#: rig keys that act after the render (the projector's per-primary gains and colour sequence scale
+#: the stored per-primary passes); every other rig key needs a render.
+POST_RENDER_RIG_KEYS = ("rig.projector.sequence.", "rig.projector.response.gain")
+
+
+def _post_render_rig(key: str) -> bool:
+    return any(key == k.rstrip(".") or (k.endswith(".") and key.startswith(k)) for k in POST_RENDER_RIG_KEYS)
+
+
+def _projector(rest: str, data: dict[str, Any]) -> list[Path_]:
+    """``projector.gain`` (the projector pass's scale), ``projector.response.gain`` and
+    ``projector.sequence.*`` (per-primary, after the render); the rest of the projector
+    (its response curve, lens, pattern) is rendered."""
+    if rest == "gain":
+        return _both("sensor")("projector_gain", data)
+    full = f"rig.projector.{rest}"
+    if _post_render_rig(full):
+        return [tuple(full.split("."))]
+    raise ConfigError(
+        f"sweep key projector.{rest}: cannot be swept; needs synth generate: the projector's response curve, "
+        f"black level, lens and pattern are part of the render; after the render only projector.gain, "
+        f"projector.response.gain and projector.sequence.* apply (render a new dataset with "
+        f"`synth generate --set rig.projector.{rest}=...`)")
+
+
 #: Short sweep key prefix -> ``fn(rest_of_key, config_data) -> config paths to set``. A
 #: resolver may make an implicit section explicit first (``sensor_right`` from ``sensor``).
 SWEEP_ALIASES: dict[str, Callable[[str, dict[str, Any]], list[Path_]]] = {
@@ -207,9 +235,11 @@ SWEEP_ALIASES: dict[str, Callable[[str, dict[str, Any]], list[Path_]]] = {
     "sensor_right": _right("sensor"),
     "isp": _both("isp"),
     "isp_right": _right("isp"),
+    "optics": _both("optics"),
+    "optics_right": _right("optics"),
     "ppn": _ppn,
     "ambient": _fixed("ambient_level", "ambient"),
-    "projector": _fixed("projector_gain", "projector"),
+    "projector": _projector,
 }
 
 
@@ -225,10 +255,12 @@ def check_key(key: str) -> None:
     if not parts:
         raise ConfigError("sweep key '': empty key")
     head = parts[0]
+    if head == "rig" and _post_render_rig(".".join(parts)):
+        return
     if head in REFUSED_SECTIONS:
         raise ConfigError(f"sweep key {key}: cannot be swept; " + REFUSED_SECTIONS[head].format(key=key))
     if head in ("ambient", "projector"):
-        SWEEP_ALIASES[head](".".join(parts[1:]), {})  # raises for anything but level/gain
+        SWEEP_ALIASES[head](".".join(parts[1:]), {"camera": {}})  # raises for a rendered key
         return
     if head in SWEEP_ALIASES or head in ("camera",):
         if len(parts) < 2:
@@ -249,7 +281,8 @@ def check_key(key: str) -> None:
 
 def _example(head: str) -> str:
     return {"sensor": "crosstalk", "sensor_right": "crosstalk", "isp": "demosaic", "isp_right": "demosaic",
-            "ppn": "decoder", "camera": "sensor.exposure_s"}.get(head, "...")
+            "ppn": "decoder", "camera": "sensor.exposure_s", "optics": "lateral_ca_ppm",
+            "optics_right": "rectification_error.rotation_deg"}.get(head, "...")
 
 
 def resolve_key(key: str, data: dict[str, Any]) -> list[Path_]:
@@ -446,7 +479,16 @@ def variant_config(base: GenerateConfig, parameters: Mapping[str, Any], source: 
         for path in resolve_key(key, data):
             _set(data, path, value, key)
             resolved[".".join(path)] = value
-    return config_from_dict(data, source), resolved
+    cfg = config_from_dict(data, source)
+    before, after = base.render_fingerprint(), cfg.render_fingerprint()
+    if before != after:
+        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
+        keys = ", ".join(parameters)
+        raise ConfigError(
+            f"sweep key {keys}: cannot be swept here; needs synth generate: it changes what the render depends on "
+            f"({', '.join(changed)}), e.g. the thin lens's aperture or focus (defocus is rendered); render a new "
+            f"dataset with `synth generate --set ...` instead")
+    return cfg, resolved
 
 
 def plan_variants(base: GenerateConfig, plan: SweepPlan) -> list[Variant]:
@@ -522,24 +564,26 @@ class SampleInputs:
     meta: dict[str, Any]
     projector: tuple[np.ndarray, np.ndarray]
     ambient: tuple[np.ndarray, np.ndarray]
+    disparity_px: np.ndarray  # left GT disparity (for the rectification's vertical residual)
+    nonoccluded: np.ndarray
+    primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # projector pass per primary
 
 
 def read_sample_inputs(folder: Path) -> SampleInputs:
     """The linear passes (float32 [H, W, 3], photons s^-1 m^-2 sr^-1), seed and ambient
     illuminant of one sample folder."""
-    from synth.io import read_exr
+    from synth.io import read_pfm, read_png
+    from synth.io.passes import read_pass
     from synth.scene.spec import load_scene
 
     meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
     spec = load_scene(folder / "scene.yaml")
-    passes = {}
-    for k in ("proj", "amb"):
-        for i in (0, 1):
-            a = read_exr(folder / f"{k}{i}.exr")["RGB"]
-            passes[k, i] = np.ascontiguousarray(a, dtype=np.float32)
+    passes = {(k, i): read_pass(folder / f"{k}{i}.exr") for k in ("proj", "amb") for i in (0, 1)}
     return SampleInputs(
         folder, int(meta["index"]), int(meta["seed"]), spec.ambient.illuminant, meta,
-        (passes["proj", 0], passes["proj", 1]), (passes["amb", 0], passes["amb", 1]),
+        (passes["proj", 0].total, passes["proj", 1].total), (passes["amb", 0].total, passes["amb", 1].total),
+        read_pfm(folder / "disp0.pfm"), read_png(folder / "mask0nocc.png") > 127,
+        (passes["proj", 0].primaries, passes["proj", 1].primaries),
     )
 
 
@@ -567,13 +611,14 @@ def develop_variant_sample(
     """Develop one source sample with one variant's config and write it atomically into
     ``samples_dir/NNNNNN`` (images new, GT linked or copied, meta.json last); returns timings."""
     from synth.camera.pipeline import develop_pair, resolve_illuminant
-    from synth.dataset.writer import image_meta, sample_name, write_images, write_json
+    from synth.dataset.writer import context_for, image_meta, sample_name, write_images, write_json
 
     t0 = time.perf_counter()
     cfg = variant.config
-    cam = cfg.camera
-    illum = resolve_illuminant(cam.wb_illuminant, inputs.illuminant_ambient)
-    images = develop_pair(inputs.projector, inputs.ambient, cam.sensors(), cam.isps(), cfg.ppn, illum, inputs.seed)
+    ctx = context_for(cfg)
+    illum = resolve_illuminant(cfg.camera.wb_illuminant, inputs.illuminant_ambient, ctx.projector_white)
+    setups = ctx.camera_setups()
+    images = develop_pair(inputs.projector, inputs.ambient, setups, cfg.ppn, illum, inputs.seed, inputs.primaries)
     t1 = time.perf_counter()
     final = samples_dir / sample_name(inputs.index)
     tmp = samples_dir / f".tmp-{final.name}-{os.getpid()}"
@@ -589,7 +634,7 @@ def develop_variant_sample(
                 link_or_copy(src, tmp / src.name, copy_gt)
         timing = {"camera_pipeline_s": t1 - t0, "write_s": t2 - t1, "total_s": time.perf_counter() - t0}
         meta = dict(inputs.meta)
-        meta.update(image_meta(images, cfg))
+        meta.update(image_meta(images, cfg, setups, inputs.disparity_px, inputs.nonoccluded))
         meta["config"] = config_to_dict(cfg)
         meta["timing_s"] = timing
         meta["sweep"] = {

@@ -30,6 +30,7 @@ writes ``DIR/paused-NNNNNN-<pid>`` (holding the temporary folder's path) and wai
 from __future__ import annotations
 
 import errno
+import functools
 import json
 import math
 import os
@@ -43,10 +44,12 @@ from typing import Any
 import numpy as np
 
 import synth
-from synth.camera.pipeline import CameraImages, develop_pair, resolve_illuminant
+from synth.camera.isp import ProjectorWhite
+from synth.camera.pipeline import CameraImages, CameraSetup, develop_pair, resolve_illuminant
 from synth.config import GenerateConfig, config_to_dict, save_config
 from synth.errors import ConfigError, SynthError
 from synth.render.ground_truth import check_left_disparity, require_passed
+from synth.io.passes import stored_passes, write_pass
 from synth.io import (
     write_calib,
     write_exr,
@@ -185,7 +188,7 @@ class GenerationContext:
         check_sizes(cfg)
         check_table_name(cfg.rig.camera_qe, "rig.camera_qe")
         check_table_name(cfg.rig.projector.spds, "rig.projector.spds")
-        pattern = _stage("pattern", make_pattern, cfg.pattern)
+        pattern = _stage("pattern", make_pattern, cfg.pattern, cfg.rig.projector.response)
         rig = _stage("rig", build_rig, cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
         qe = _stage("rig.camera_qe", camera_qe, cfg.rig.camera_qe)
         spd = _stage("rig.projector.spds", projector_spds, cfg.rig.projector.spds)
@@ -193,6 +196,29 @@ class GenerationContext:
         if not (np.array_equal(qe.wavelength_nm, grid) and np.array_equal(spd.wavelength_nm, grid)):
             raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
         return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
+
+    @property
+    def projector_white(self) -> ProjectorWhite:
+        """The projector's actual full white (its primaries at the average powers they emit at
+        full drive, times the device's per-primary gains), the illuminant of
+        ``camera.wb_illuminant: projector``."""
+        gain = self.cfg.rig.projector.response.gain
+        return ProjectorWhite(self.cfg.rig.projector.spds,
+                              tuple(float(p) * float(g) for p, g in zip(self.rig.projector.power_w, gain)))
+
+    @functools.cached_property
+    def projector_image(self) -> np.ndarray:
+        """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
+        the response curve and black level applied to the pattern's drive
+        (:func:`synth.rig.projector.drive_to_emission`; the pattern itself for the linear model).
+        The rendered passes carry this light; the per-primary gains and the colour sequence scale
+        the passes afterwards."""
+        from synth.rig.projector import drive_to_emission
+
+        return drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+
+    def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
+        return self.cfg.camera.setups(self.rig, self.cfg.rig)
 
     def scene_sampler_config(self):
         """The scene sampler, with its rig-derived fields taken from the rig (never set twice)."""
@@ -208,6 +234,21 @@ class GenerationContext:
                 "pattern_mean_drive": tuple(float(x) for x in self.pattern.rgb.mean(axis=(0, 1))),
             }
         )
+
+
+_CONTEXTS: dict[str, GenerationContext] = {}
+
+
+def context_for(cfg: GenerateConfig) -> GenerationContext:
+    """:meth:`GenerationContext.build` of a config, built once per process and config (sweeps and
+    on-the-fly development call it per sample)."""
+    key = json.dumps(config_to_dict(cfg), sort_keys=True)
+    ctx = _CONTEXTS.get(key)
+    if ctx is None:
+        if len(_CONTEXTS) >= 16:
+            _CONTEXTS.pop(next(iter(_CONTEXTS)))
+        ctx = _CONTEXTS[key] = GenerationContext.build(cfg)
+    return ctx
 
 
 def _stage(key: str, fn, *args):
@@ -268,8 +309,9 @@ def write_sample_files(
         if ex.write_normals:
             write_exr(folder / f"normal{i}.exr", {"normal": gt.normal.astype(np.float32)})
         if ex.write_linear_passes:
-            write_exr(folder / f"proj{i}.exr", {"RGB": rendered.projector[i]})
-            write_exr(folder / f"amb{i}.exr", {"RGB": rendered.ambient[i]})
+            prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
+            write_pass(folder / f"proj{i}.exr", rendered.projector[i], prim, ex.pass_encoding)
+            write_pass(folder / f"amb{i}.exr", rendered.ambient[i], None, ex.pass_encoding)
     write_images(folder, images, ex.write_raw, ex.write_ppn)
     vmin, vmax = _disparity_bounds(rendered.gt[0].disparity_px)
     write_calib(
@@ -329,23 +371,41 @@ def write_json(path: Path, data: Any) -> None:
         raise
 
 
-def image_meta(images: tuple[CameraImages, CameraImages], ctx_cfg: GenerateConfig) -> dict[str, Any]:
+def image_meta(images: tuple[CameraImages, CameraImages], ctx_cfg: GenerateConfig,
+               setups: tuple[CameraSetup, CameraSetup], disparity_px: np.ndarray, nonoccluded: np.ndarray) -> dict[str, Any]:
+    """The image-dependent part of meta.json (what a sweep rewrites): every camera stage's
+    parameters, and the vertical disparity the rectification leaves (0 with an exact
+    calibration), from the left GT disparity and the two cameras' residual maps."""
+    from synth.camera.optics import rectification_residual, vertical_disparity_residual
+
+    res = [rectification_residual(s.camera, s.optics) for s in setups]
     return {
-        "image_source": "simulated sensor (EMVA 1288) + ISP; see cameras[i].sensor / .isp",
+        "image_source": "simulated lens + sensor (EMVA 1288) + ISP + rectification; see cameras[i].optics / "
+                        ".sensor / .isp",
         "ppn_decoder": ctx_cfg.ppn.decoder,
         "ppn_encoding": ctx_cfg.ppn.encoding,
+        "rectification_vertical_disparity_px": vertical_disparity_residual(
+            res[0]["dy"], res[1]["dy"], disparity_px, nonoccluded),
         "cameras": [im.info for im in images],
     }
 
 
 def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int):
     """Render a spec and develop its images; raises :class:`GroundTruthError` on a failed check."""
-    rendered = render_sample(spec, ctx.rig, ctx.pattern.rgb, ctx.spectra, ctx.cfg.render, seed)
+    rendered = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed,
+                             lenses=ctx.cfg.camera.lenses())
     check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px)
     t0 = time.perf_counter()
-    cam = ctx.cfg.camera
-    illum = resolve_illuminant(cam.wb_illuminant, spec.ambient.illuminant)
-    images = develop_pair(rendered.projector, rendered.ambient, cam.sensors(), cam.isps(), ctx.cfg.ppn, illum, seed)
+    # develop from exactly what the pass files hold (their encoding), so a sweep reproduces it
+    ex = ctx.cfg.export
+    proj, amb = [], []
+    for i in range(2):
+        prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
+        proj.append(stored_passes(rendered.projector[i], prim, ex.pass_encoding))
+        amb.append(stored_passes(rendered.ambient[i], None, ex.pass_encoding))
+    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
+    images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
+                          ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries))
     rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
     return rendered, check, images
 
@@ -373,6 +433,13 @@ def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: Scen
                 "width_px": rig.projector.width_px,
                 "height_px": rig.projector.height_px,
                 "power_w": rig.projector.power_w,
+                "response": ctx.cfg.rig.projector.response.model_dump(mode="json"),
+                "black_level": ctx.cfg.rig.projector.response.black_level,
+                "pattern_precompensated": ctx.cfg.pattern.precompensate,
+                "sequence": ctx.cfg.rig.projector.sequence.model_dump(mode="json"),
+                "optics": ctx.cfg.rig.projector.optics.model_dump(mode="json"),
+                "defocus_coc_px_at_z_range": [ctx.cfg.rig.projector.optics.circle_of_confusion_px(z, rig.projector.fx_px)
+                                              for z in ctx.cfg.scene.z_range_m],
             },
             "frame": "rig frame = left camera, OpenCV axes (x right, y down, z forward), metres",
         },
@@ -388,7 +455,7 @@ def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: Scen
             "units": "QE-weighted photon radiance, photons s^-1 m^-2 sr^-1, channels R,G,B",
             "passes": ["projector", "ambient"],
         },
-        **image_meta(images, ctx.cfg),
+        **image_meta(images, ctx.cfg, ctx.camera_setups(), gt0.disparity_px, gt0.nonoccluded),
         "config": config_to_dict(ctx.cfg),
         "timing_s": rendered.timing_s,
     }

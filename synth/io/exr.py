@@ -44,7 +44,8 @@ _SUFFIXES: Final[dict[int, tuple[str, ...]]] = {3: ("R", "G", "B"), 4: ("R", "G"
 _BARE_LAYERS: Final[dict[str, int]] = {"RGB": 3, "RGBA": 4}
 
 
-def _channel_names(layer: str, n: int) -> tuple[str, ...]:
+def channel_names(layer: str, n: int) -> tuple[str, ...]:
+    """The EXR channel names of an [H, W, n] layer (bare R, G, B[, A] for "RGB"/"RGBA")."""
     suffixes = _SUFFIXES[n]
     if _BARE_LAYERS.get(layer) == n:
         return suffixes
@@ -112,7 +113,7 @@ def write_exr(
             names: tuple[str, ...] = (layer,)
             planes = [arr]
         elif arr.ndim == 3 and arr.shape[2] in _SUFFIXES:
-            names = _channel_names(layer, arr.shape[2])
+            names = channel_names(layer, arr.shape[2])
             planes = [arr[..., i] for i in range(arr.shape[2])]
         else:
             raise ValueError(
@@ -189,7 +190,7 @@ def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
         for n, wanted in sorted(_SUFFIXES.items(), reverse=True):
             if set(wanted) <= suffixes:
                 layer = ("RGBA" if n == 4 else "RGB") if prefix == "" else prefix
-                names = _channel_names(layer, n)
+                names = channel_names(layer, n)
                 if len({flat[c].dtype for c in names}) != 1:
                     continue
                 layers[layer] = np.stack([flat[c] for c in names], axis=-1)

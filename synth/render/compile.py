@@ -51,8 +51,10 @@ from typing import Any, Literal
 import numpy as np
 
 from synth.render.backend import mitsuba
+from synth.render.projector import pattern_texture_class, slide_warps, thinlens_projector_class
 from synth.registry import Registry
 from synth.rig.geometry import StereoRig
+from synth.rig.lens import CameraOpticsConfig, aperture_radius_m
 
 PLANCK_J_S = 6.62607015e-34
 LIGHT_SPEED_M_S = 299792458.0
@@ -184,82 +186,13 @@ def ambient_renders(spectra: SpectralInputs, illuminant_shape: np.ndarray) -> li
     return [RadianceRender(shape * q[:, c], None, tuple(float(c == j) for j in range(3))) for c in range(3)]
 
 
-@lru_cache(maxsize=None)
-def _pattern_texture_class():
-    """The spectral pattern texture, defined once the Mitsuba variant is set."""
-    mi = mitsuba()
-    import drjit as dr
-
-    class SpectralPatternTexture(mi.Texture):
-        """``p_k(uv)·c_k(λ)`` for the active primary ``k`` (:meth:`set_primary`), or
-        ``Σ_k p_k(uv)·c_k(λ)`` when none is set: nearest lookup of a [H, W, 3] pattern and
-        per-primary spectra ``c_k`` on a regular wavelength grid (linear interpolation, 0
-        outside). The JIT traces ``eval`` at render time, so switching the primary between
-        renders switches the kernel."""
-
-        def __init__(self, props):
-            mi.Texture.__init__(self, props)
-            self._primary: int | None = None
-
-        def set_primary(self, k: int | None) -> None:
-            self._primary = k
-
-        def configure(self, pattern: np.ndarray, wl0_nm: float, step_nm: float, coeffs: np.ndarray):
-            h, w, _ = pattern.shape
-            self._res = (w, h)
-            self._tex = mi.Texture2f(
-                mi.TensorXf(np.ascontiguousarray(pattern, dtype=np.float32)),
-                filter_mode=dr.FilterMode.Nearest,
-                wrap_mode=dr.WrapMode.Clamp,
-            )
-            self._wl0, self._step, self._n = float(wl0_nm), float(step_nm), coeffs.shape[0]
-            self._coeffs = [mi.Float(np.ascontiguousarray(coeffs[:, k], dtype=np.float32)) for k in range(3)]
-
-        def _coeff(self, k, wl, active):
-            x = (wl - self._wl0) / self._step
-            i = dr.clip(mi.Int32(dr.floor(x)), 0, self._n - 2)
-            t = x - mi.Float(i)
-            inside = active & (x >= 0) & (x <= self._n - 1)
-            a = dr.gather(mi.Float, self._coeffs[k], mi.UInt32(i), inside)
-            b = dr.gather(mi.Float, self._coeffs[k], mi.UInt32(i + 1), inside)
-            return dr.select(inside, dr.fma(t, b - a, a), 0.0)
-
-        def eval(self, si, active=True):
-            p = self._tex.eval(si.uv, active)
-            out = mi.UnpolarizedSpectrum(0.0)
-            ks = range(3) if self._primary is None else (self._primary,)
-            for j in range(len(out)):
-                wl = si.wavelengths[j]
-                acc = mi.Float(0.0)
-                for k in ks:
-                    acc = dr.fma(p[k], self._coeff(k, wl, active), acc)
-                out[j] = acc
-            return out
-
-        def eval_1(self, si, active=True):
-            p = self._tex.eval(si.uv, active)
-            return (p[0] + p[1] + p[2]) / 3.0
-
-        def mean(self):
-            return 1.0
-
-        def resolution(self):
-            return mi.ScalarVector2i(*self._res)
-
-        def is_spatially_varying(self):
-            return True
-
-        def to_string(self):
-            return f"SpectralPatternTexture[{self._res[0]}x{self._res[1]}]"
-
-    mi.register_texture("synth_spectral_pattern", lambda props: SpectralPatternTexture(props))
-    return SpectralPatternTexture
-
-
 def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: SpectralInputs):
-    """The projector's spectral texture (per-primary coefficients; see the module docstring)."""
+    """The projector's spectral texture (per-primary coefficients, see the module docstring; the
+    lens's slide warps, :mod:`synth.render.projector`). ``pattern_rgb``: the emitted light of each
+    primary relative to its full white, [H, W, 3] (:func:`synth.rig.projector.drive_to_emission`
+    of the pattern's drive)."""
     mi = mitsuba()
-    _pattern_texture_class()
+    pattern_texture_class()
     tex = mi.load_dict({"type": "synth_spectral_pattern"})
     proj = rig.projector
     coeffs = np.zeros_like(spectra.projector_spd)
@@ -271,8 +204,23 @@ def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: Spectral
     step = float(wl[1] - wl[0])
     if not np.allclose(np.diff(wl), step):
         raise ValueError("projector spectra must lie on a regular wavelength grid")
-    tex.configure(pattern_rgb, float(wl[0]), step, coeffs)
+    warps = slide_warps(proj.optics, proj.width_px, proj.height_px, proj.fov_x_deg)
+    tex.configure(pattern_rgb, float(wl[0]), step, coeffs, warps)
     return tex
+
+
+def projector_dict(texture, rig: StereoRig) -> dict[str, Any]:
+    """The projector emitter: Mitsuba's ``projector`` (a pinhole: same mapping as ``perspective``)
+    or, with a thin-lens projector lens, ``synth_thinlens_projector`` (defocus)."""
+    proj = rig.projector
+    d = {"type": "projector", "irradiance": texture, "fov": proj.fov_x_deg, "fov_axis": "x",
+         "to_world": cv_camera_to_world(proj.centre_m)}
+    if proj.optics is not None and proj.optics.thin_lens:
+        thinlens_projector_class()
+        d = {"type": "synth_thinlens_projector", "irradiance": texture, "fov": proj.fov_x_deg,
+             "to_world": cv_camera_to_world(proj.centre_m), "aperture_radius": proj.optics.aperture_radius_m,
+             "focus_distance": float(proj.optics.focus_distance_m)}
+    return d
 
 
 def mesh_object(name: str, vertices: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray | None, bsdf,
@@ -372,20 +320,35 @@ def ambient_emitters(spec, spectra: SpectralInputs) -> dict[str, Any]:
     return out
 
 
-def sensor_dicts(rig: StereoRig, spectra: SpectralInputs, renders: list[RadianceRender], spp: int, sampler: str) -> list[dict]:
-    """Per camera: one radiance sensor per render (one-band ``specfilm``, box filter), then a GT
-    sensor (``hdrfilm``, box filter, non-jittered stratified sampler at 1 spp: one ray through
-    each pixel centre). Index of render j of camera i: ``i*(len(renders)+1) + j``; GT last."""
+def radiance_camera_dict(cam, lens: CameraOpticsConfig | None) -> dict[str, Any]:
+    """The Mitsuba sensor of a camera's radiance passes: ``perspective`` (pinhole), or ``thinlens``
+    with the lens's entrance pupil (radius ``f / (2N)``, metres) and focus plane, which gives
+    defocus; same pixel-to-direction mapping (``fov`` along x) either way."""
+    common = {"type": "perspective", "fov": cam.fov_x_deg, "fov_axis": "x", "to_world": cv_camera_to_world(cam.centre_m),
+              "near_clip": 0.01, "far_clip": 100.0}
+    if lens is not None and lens.thin_lens:
+        common.update({"type": "thinlens", "aperture_radius": aperture_radius_m(cam.focal_length_mm, lens.f_number),
+                       "focus_distance": float(lens.focus_distance_m)})
+    return common
+
+
+def sensor_dicts(rig: StereoRig, spectra: SpectralInputs, renders: list[RadianceRender], spp: int, sampler: str,
+                 lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None) -> list[dict]:
+    """Per camera: one radiance sensor per render (one-band ``specfilm``, box filter; a thin lens
+    when the camera's lens model says so, :func:`radiance_camera_dict`), then a GT sensor
+    (always a pinhole, ``hdrfilm``, box filter, non-jittered stratified sampler at 1 spp: one ray
+    through each pixel centre, the ideal rectified geometry). Index of render j of camera i:
+    ``i*(len(renders)+1) + j``; GT last."""
     out = []
-    for cam in rig.cameras:
-        common = {"type": "perspective", "fov": cam.fov_x_deg, "fov_axis": "x", "to_world": cv_camera_to_world(cam.centre_m),
-                  "near_clip": 0.01, "far_clip": 100.0}
+    for i, cam in enumerate(rig.cameras):
+        common = radiance_camera_dict(cam, None)
+        radiance = radiance_camera_dict(cam, None if lenses is None else lenses[i])
         for j, r in enumerate(renders):
             film = {"type": "specfilm", "width": cam.width_px, "height": cam.height_px, "component_format": "float32",
                     "rfilter": {"type": "box"}}
             for b, band in enumerate(r.film_bands().T):  # specfilm keeps declaration order
                 film[f"band_{j:02d}_{b}"] = _spectrum_dict(spectra.wavelength_nm, band)
-            out.append({**common, "sampler": {"type": sampler, "sample_count": int(spp)}, "film": film})
+            out.append({**radiance, "sampler": {"type": sampler, "sample_count": int(spp)}, "film": film})
         out.append({**common, "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
                     "film": {"type": "hdrfilm", "width": cam.width_px, "height": cam.height_px, "pixel_format": "rgb",
                              "component_format": "float32", "rfilter": {"type": "box"}}})
@@ -433,16 +396,18 @@ def compile_scene(
     max_depth: int = 3,
     projector_spectral: str = "factorised",
     meshes: list | None = None,
+    lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None,
 ) -> dict[str, Any]:
     """Scene dict for one light pass, with the sensors of :func:`sensor_dicts` for the pass's
     renders (:func:`light_pass_renders`). ``meshes`` are ``(vertices, faces, normals_or_None)``
-    per shape of ``spec.shapes`` (built here when not given)."""
+    per shape of ``spec.shapes`` (built here when not given); ``lenses`` the cameras' lenses (None:
+    pinholes)."""
     mi = mitsuba()
     if meshes is None:
         meshes = build_meshes(spec)
     scene: dict[str, Any] = {"type": "scene", "integrator": integrator_dict(light, max_depth)}
     renders = light_pass_renders(spec, spectra, light, projector_spectral)
-    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, sampler)):
+    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, sampler, lenses)):
         scene[f"sensor_{i:02d}"] = sd
     for i, (shape, mesh) in enumerate(zip(spec.shapes, meshes)):
         v, f, n = mesh[:3]
@@ -452,13 +417,7 @@ def compile_scene(
     if light == "projector":
         if pattern_rgb is None:
             raise ValueError("the projector pass needs the pattern")
-        scene["projector"] = {
-            "type": "projector",
-            "irradiance": projector_texture(pattern_rgb, rig, spectra),
-            "fov": rig.projector.fov_x_deg,
-            "fov_axis": "x",
-            "to_world": cv_camera_to_world(rig.projector.centre_m),
-        }
+        scene["projector"] = projector_dict(projector_texture(pattern_rgb, rig, spectra), rig)
     elif light == "ambient":
         # flat emission; the illuminant's shape lives in the film band (see the module docstring)
         emitters = ambient_emitters(spec, spectra)

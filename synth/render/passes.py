@@ -27,6 +27,7 @@ from synth.render.compile import (
     sensor_index,
 )
 from synth.rig.geometry import StereoRig
+from synth.rig.lens import CameraOpticsConfig
 
 SamplerName = Literal["ldsampler", "multijitter", "orthogonal", "stratified", "independent"]
 
@@ -41,15 +42,19 @@ class RenderConfig(StrictModel):
     3-30 % of the signal, is rendered with direct light at few samples (its render noise is 0.4x
     the sensor shot noise at 4 spp there)."""
 
-    projector_spp: int = Field(4, ge=1, le=4096, description="samples per pixel, projector pass (per render)")
+    projector_spp: int = Field(16, ge=1, le=4096, description="samples per pixel, projector pass (per render)")
     ambient_spp: int = Field(4, ge=1, le=4096, description="samples per pixel, ambient pass (per render)")
-    sampler: SamplerName = Field("ldsampler", description="Mitsuba sampler for the radiance passes")
+    sampler: SamplerName = Field(
+        "multijitter", description="Mitsuba sampler for the radiance passes. 'multijitter' (correlated "
+        "multi-jittered) is the default: 'ldsampler' draws every 2-D dimension from one scrambled (0,2) point "
+        "set, only permuted, which correlates the thin lenses' aperture samples with the pixel samples and "
+        "biases defocus (measured: a thin-lens projector's blur came out 25 % too weak)")
     projector_max_depth: int = Field(3, ge=2, le=64, description="path length in the projector pass (2 = direct light only)")
     ambient_max_depth: int = Field(
         2, ge=2, le=64, description="path length in the ambient pass (2 = direct light only, the default: ambient interreflections are a small, smooth term)"
     )
     projector_spectral: str = Field(
-        "exact",
+        "primary",
         description="how the projector pass is split into renders: 'exact' (9 per camera, primary x channel; "
         "no spectral noise on neutral surfaces), 'primary' (3 per camera, one per LED with a three-band film; "
         "unbiased, 2-6 % per-pixel spectral noise at 4 spp) or 'factorised' (3 per camera; up to ~5 % bias on "
@@ -82,12 +87,16 @@ class RenderConfig(StrictModel):
 @dataclass
 class RenderedSample:
     """Linear passes (QE-weighted photon radiance, photons s⁻¹ m⁻² sr⁻¹, float32 [H, W, 3] with
-    channels R, G, B) and the GT of both cameras."""
+    camera channels R, G, B) and the GT of both cameras. ``projector_primaries`` splits each
+    camera's projector pass by the primary that emitted the light, float32 [3, H, W, 3] (primary
+    R, G, B first); ``projector`` is their sum (accumulated in float64 over every render, then
+    rounded once, as round one stored it)."""
 
     projector: tuple[np.ndarray, np.ndarray]
     ambient: tuple[np.ndarray, np.ndarray]
     gt: tuple[CameraGroundTruth, CameraGroundTruth]
     timing_s: dict[str, float] = field(default_factory=dict)
+    projector_primaries: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _render(mi, scene, sensor: int, spp: int, seed: int, integrator=None) -> np.ndarray:
@@ -109,11 +118,13 @@ def render_sample(
     seed: int,
     *,
     passes: tuple[str, ...] = ("projector", "ambient"),
+    lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None,
 ) -> RenderedSample:
     """Render the projector and ambient passes of both cameras and their GT.
 
     ``seed`` fixes every Monte Carlo sample: the same spec, config and seed give identical
-    arrays.
+    arrays. ``lenses``: the cameras' lenses; a thin-lens model renders the radiance passes through
+    Mitsuba's ``thinlens`` (defocus); the GT pass is always the pinhole (None: pinholes).
     """
     mi = mitsuba()
     timing: dict[str, float] = {}
@@ -122,7 +133,7 @@ def render_sample(
     timing["meshes_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     has_ambient = "ambient" in passes and spec.ambient.is_on()
-    common = {"sampler": cfg.sampler, "projector_spectral": cfg.projector_spectral, "meshes": meshes}
+    common = {"sampler": cfg.sampler, "projector_spectral": cfg.projector_spectral, "meshes": meshes, "lenses": lenses}
     proj_dict = compile_scene(spec, rig, pattern_rgb, spectra, "projector", spp=cfg.projector_spp,
                               max_depth=cfg.projector_max_depth, **common)
     texture = proj_dict["projector"]["irradiance"]
@@ -134,6 +145,7 @@ def render_sample(
     timing["load_s"] = time.perf_counter() - t0
     zeros = [np.zeros((c.height_px, c.width_px, 3), np.float32) for c in rig.cameras]
     out: dict[str, list[np.ndarray]] = {"projector": list(zeros), "ambient": list(zeros)}
+    primaries = [np.zeros((3, *z.shape), np.float32) for z in zeros]
     n_proj = len(light_pass_renders(spec, spectra, "projector", cfg.projector_spectral))
     for light, spp, stream in (("projector", cfg.projector_spp, 1), ("ambient", cfg.ambient_spp, 2)):
         t0 = time.perf_counter()
@@ -145,13 +157,19 @@ def render_sample(
             # independent per channel, which would scramble the R:G:B ratios that code φ.
             for i in range(2):
                 acc = np.zeros(zeros[i].shape, dtype=np.float64)
+                acc_k = np.zeros((3, *zeros[i].shape), dtype=np.float64) if light == "projector" else None
                 for j, r in enumerate(renders):
                     if r.primary is not None:
                         texture.set_primary(r.primary)
                     m = r.to_camera()
                     img = _render(mi, scenes[light], sensor_index(len(renders), i, j), spp, _seed32(seed, stream, i))
-                    acc += img[..., : m.shape[0]].astype(np.float64) @ m
+                    contrib = img[..., : m.shape[0]].astype(np.float64) @ m
+                    acc += contrib
+                    if acc_k is not None:
+                        acc_k[r.primary] += contrib
                 out[light][i] = (acc * PHOTONS_PER_J_AT_REF).astype(np.float32)
+                if acc_k is not None:
+                    primaries[i] = (acc_k * PHOTONS_PER_J_AT_REF).astype(np.float32)
             texture.set_primary(None)
         timing[f"{light}_s"] = time.perf_counter() - t0
 
@@ -168,4 +186,5 @@ def render_sample(
         for img in out[light]:
             if not np.all(np.isfinite(img)):
                 raise FloatingPointError(f"the {light} pass has {int((~np.isfinite(img)).sum())} non-finite values")
-    return RenderedSample(tuple(out["projector"]), tuple(out["ambient"]), tuple(gts), timing)
+    return RenderedSample(tuple(out["projector"]), tuple(out["ambient"]), tuple(gts), timing,
+                          (primaries[0], primaries[1]))

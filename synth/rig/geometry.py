@@ -19,6 +19,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from synth.config_base import StrictModel
+from synth.rig.projector import ProjectorOpticsConfig, ProjectorResponseConfig, ProjectorSequenceConfig
 
 
 class CameraConfig(StrictModel):
@@ -46,6 +47,15 @@ class ProjectorConfig(StrictModel):
         description="radiant power of the R, G, B primaries at full drive (W), spread over the image",
     )
     spds: str = Field("projector_led_approx", description="spectra/ table with columns spd_r, spd_g, spd_b")
+    response: ProjectorResponseConfig = Field(
+        ProjectorResponseConfig(), description="drive -> light of each primary: model linear|gamma|lut, "
+        "contrast_ratio (black level), per-primary gain (synth.rig.projector)")
+    sequence: ProjectorSequenceConfig = Field(
+        ProjectorSequenceConfig(), description="the DLP colour sequence: model continuous|dlp, frame_rate_hz, "
+        "cycles_per_frame, segments, start_phase (synth.rig.projector)")
+    optics: ProjectorOpticsConfig = Field(
+        ProjectorOpticsConfig(), description="the projector lens: model pinhole|thinlens, f_number, "
+        "focal_length_mm, focus_distance_m, lateral_ca_ppm, distortion (synth.rig.projector)")
 
     @model_validator(mode="after")
     def _check_power(self) -> "ProjectorConfig":
@@ -66,7 +76,9 @@ class RigConfig(StrictModel):
     baseline_m: float = Field(0.165, gt=0.001, le=5.0, description="distance between camera centres")
     projector: ProjectorConfig = ProjectorConfig()
     resolution_scale: float = Field(
-        1.0, gt=0.01, le=1.0, description="render resolution / native resolution (intrinsics scale with it)"
+        1.0 / 3.0, gt=0.01, le=1.0, description="render resolution / native resolution (intrinsics scale with it; "
+        "a render pixel is a bin of native pixels). The default 1/3 (640x400) is the demo preset's; "
+        "render_configs/paper.yaml renders at 1.0"
     )
     camera_qe: str = Field("camera_qe_imx249_approx", description="spectra/ table with columns qe_r, qe_g, qe_b")
 
@@ -83,6 +95,10 @@ class PinholeCamera:
     cy_px: float
     centre_m: tuple[float, float, float]
     pixel_pitch_um: float
+    #: the lens focal length (mm) and the sensor's native pixel pitch (µm); a render pixel at
+    #: ``rig.resolution_scale`` s is a bin of (1/s)² native pixels (``pixel_pitch_um`` = native / s)
+    focal_length_mm: float = 12.0
+    native_pixel_pitch_um: float = 5.86
 
     @property
     def K(self) -> np.ndarray:
@@ -103,11 +119,15 @@ class PinholeCamera:
 
 @dataclass(frozen=True)
 class Projector:
+    """The rendered projector: resolution, field of view, centre in the rig frame, the primaries'
+    average radiant powers at full drive (W), and its lens (None: an ideal pinhole)."""
+
     width_px: int
     height_px: int
     fov_x_deg: float
     centre_m: tuple[float, float, float]
     power_w: tuple[float, float, float]
+    optics: ProjectorOpticsConfig | None = None
 
     @property
     def fx_px(self) -> float:
@@ -159,8 +179,11 @@ class StereoRig:
 def build_rig(cfg: RigConfig, projector_width_px: int, projector_height_px: int) -> StereoRig:
     """Turn the rig config into render-resolution cameras and the projector.
 
-    The resolution scale keeps the sensor size and changes the pixel count (as binning would):
-    ``W' = round(W·s)``, pixel pitch and focal length in pixels scale by ``W'/W``.
+    The resolution scale keeps the sensor size, the lens and the field of view and changes the
+    pixel count, as binning does: ``W' = round(W·s)``; the pixel pitch grows by ``W/W'`` and the
+    focal length in pixels shrinks by ``W'/W``. A render pixel is a bin of native pixels: it
+    collects the light of its whole area (the etendue of the light collection uses
+    ``pixel_pitch_um``), and the lens blur, defocus and aberrations keep their physical size.
     """
     cam = cfg.camera
     w = max(8, int(round(cam.width_px * cfg.resolution_scale)))
@@ -178,6 +201,8 @@ def build_rig(cfg: RigConfig, projector_width_px: int, projector_height_px: int)
             cy_px=(h - 1) / 2.0,
             centre_m=(i * cfg.baseline_m, 0.0, 0.0),
             pixel_pitch_um=cam.pixel_pitch_um / s_x,
+            focal_length_mm=cam.focal_length_mm,
+            native_pixel_pitch_um=cam.pixel_pitch_um,
         )
         for i in range(2)
     )
@@ -189,5 +214,6 @@ def build_rig(cfg: RigConfig, projector_width_px: int, projector_height_px: int)
         fov_x_deg=math.degrees(p.fov_x_rad()),
         centre_m=(x_off, p.y_offset_m, 0.0),
         power_w=tuple(p.power_w),
+        optics=p.optics,
     )
     return StereoRig(cameras=cams, projector=proj, baseline_m=cfg.baseline_m, resolution_scale=cfg.resolution_scale)

@@ -168,6 +168,12 @@ class PatternConfig(StrictModel):
             "Permutation of the (R, G, B) output channels: out[..., i] = rgb[..., perm[i]]."
         ),
     )
+    precompensate: bool = Field(
+        False,
+        description="Write the inverse of the projector's response curve (rig.projector.response) into the "
+        "pattern, as a careful user does, so that the emitted light follows the ideal three-step "
+        "pattern (its black level stays: a constant offset, which PPN cancels).",
+    )
     fringe_axis: Literal["x", "y"] = Field(
         "x", description="Axis along which the unscrambled fringe phase increases."
     )
@@ -298,8 +304,12 @@ class Pattern:
     config: PatternConfig
 
 
-def make_pattern(cfg: PatternConfig) -> Pattern:
-    """Build the RGB phase speckle pattern described by ``cfg`` (deterministic from it)."""
+def make_pattern(cfg: PatternConfig, response=None) -> Pattern:
+    """Build the RGB phase speckle pattern described by ``cfg`` (deterministic from it).
+
+    With ``cfg.precompensate`` the drive values are ``f⁻¹`` of the ideal pattern for the
+    projector's ``response`` (:class:`synth.rig.projector.ProjectorResponseConfig`), which must then
+    be given; ``phase_rad`` stays the ideal phase either way."""
     scramble = SCRAMBLE_METHODS.get_method(cfg.scramble, key="scramble")
     rng = np.random.default_rng(cfg.seed)
     phase_cells = scramble(cfg.shape_cells, cfg.period_cells, cfg.fringe_axis, rng)
@@ -314,6 +324,12 @@ def make_pattern(cfg: PatternConfig) -> Pattern:
     rgb = np.repeat(np.repeat(rgb_cells.astype(np.float32), c, axis=0), c, axis=1)[:h, :w]
     phase = np.ascontiguousarray(phase)
     rgb = np.ascontiguousarray(np.clip(rgb, 0.0, 1.0))
+    if cfg.precompensate:
+        if response is None:
+            raise ConfigError("pattern.precompensate needs the projector's response (rig.projector.response)")
+        from synth.rig.projector import emission_to_drive
+
+        rgb = np.ascontiguousarray(emission_to_drive(rgb, response).astype(np.float32))
     phase.setflags(write=False)
     rgb.setflags(write=False)
     return Pattern(rgb=rgb, phase_rad=phase, config=cfg)

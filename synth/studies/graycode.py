@@ -303,11 +303,13 @@ def render_projector_basis(
     max_depth: int = 3,
     seed: int = 0,
     meshes: list | None = None,
+    lenses=None,
 ) -> BasisRenders:
     """Render grey drive images [H, W] (projector resolution) in both cameras: one scene load,
     3 renders per image and camera, the same Monte Carlo samples for every image (so that sums
     of renders equal renders of sums). Units as :func:`synth.render.passes.render_sample`'s projector
-    pass (QE-weighted photon radiance, photons s⁻¹ m⁻² sr⁻¹)."""
+    pass (QE-weighted photon radiance, photons s⁻¹ m⁻² sr⁻¹). ``lenses``: the cameras' lenses
+    (a thin lens renders defocus, as in the dataset's passes)."""
     from synth.render.backend import mitsuba
 
     mi = mitsuba()
@@ -325,7 +327,7 @@ def render_projector_basis(
         if root * root != spp:
             raise ConfigError(f"graycode.spp={spp}: the 'grid' sampler needs a square number (4, 16, 64, ...)")
         mi_sampler = "stratified"
-    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, mi_sampler)):
+    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, mi_sampler, lenses)):
         if sampler == "grid" and sd["film"]["type"] == "specfilm":
             sd["sampler"] = {"type": "stratified", "sample_count": int(spp), "jitter": False}
         sc[f"sensor_{i:02d}"] = sd
@@ -381,11 +383,13 @@ def render_graycode(ctx, spec, gc: GraycodeConfig, seed: int) -> GraycodeRenders
     t0 = time.perf_counter()
     meshes = build_meshes(spec)
     basis = render_projector_basis(spec, rig, spectra, seq.basis, spp=gc.spp, sampler=gc.sampler,
-                                   max_depth=rcfg.projector_max_depth, seed=seed, meshes=meshes)
+                                   max_depth=rcfg.projector_max_depth, seed=seed, meshes=meshes,
+                                   lenses=ctx.cfg.camera.lenses())
     t1 = time.perf_counter()
     white = np.ones((rig.projector.height_px, rig.projector.width_px, 3), np.float32)
     has_ambient = spec.ambient.radiance_w_m2_sr_nm > 0
-    rs = render_sample(spec, rig, white, spectra, rcfg, seed, passes=("ambient",) if has_ambient else ())
+    rs = render_sample(spec, rig, white, spectra, rcfg, seed, passes=("ambient",) if has_ambient else (),
+                       lenses=ctx.cfg.camera.lenses())
     t2 = time.perf_counter()
     n_frames_lit = sum(1 for f in seq.frames if seq.frames[f])
     cost = {
@@ -425,7 +429,8 @@ class Capture:
 
 
 CaptureFn = Callable[..., Capture]
-#: ``fn(frames, ambient, sensors, isps, illuminant, seed) -> Capture``
+#: ``fn(frames, ambient, setups, illuminant, seed) -> Capture`` (``setups``: the two cameras'
+#: :class:`synth.camera.pipeline.CameraSetup`)
 CAPTURE_METHODS: Registry[CaptureFn] = Registry("Gray-code capture method")
 
 
@@ -434,12 +439,20 @@ def _frame_rng(seed: int, frame_index: int, camera: int) -> np.random.Generator:
 
 
 @CAPTURE_METHODS.register("sensor")
-def _capture_sensor(frames, ambient, sensors, isps, illuminant: str, seed: int) -> Capture:
-    """Every frame through :func:`synth.camera.sensor.simulate_raw` and :func:`synth.camera.isp.process_raw`
-    (independent temporal noise per frame, the cameras' fixed patterns), grey = mean of the ISP's
-    linear R, G, B."""
+def _capture_sensor(frames, ambient, setups, illuminant, seed: int) -> Capture:
+    """Every frame through the lens (:func:`synth.camera.optics.optical_image`),
+    :func:`synth.camera.sensor.simulate_raw`, :func:`synth.camera.isp.process_raw` and the
+    rectification (independent temporal noise per frame, the cameras' fixed patterns), grey = mean
+    of the ISP's linear R, G, B."""
+    import functools
+
     from synth.camera.isp import process_raw
+    from synth.camera.optics import optical_image, optics_plan, rectify
     from synth.camera.sensor import simulate_raw
+
+    plans = [optics_plan(s.camera, s.optics, s.qe_name) for s in setups]
+    lens = [functools.partial(optical_image, plan=p) if p.forms_image else None for p in plans]
+    resample = [None if p.rect_maps is None else functools.partial(rectify, plan=p) for p in plans]
 
     t0 = time.perf_counter()
     out: dict[str, list[np.ndarray]] = {}
@@ -447,13 +460,14 @@ def _capture_sensor(frames, ambient, sensors, isps, illuminant: str, seed: int) 
     for fi, (name, pair) in enumerate(frames.items()):
         out[name] = []
         for i in range(2):
-            s = sensors[i]
+            s = setups[i].sensor
             proj = pair[i] if np.any(pair[i]) else None
             amb = ambient[i] if np.any(ambient[i]) else None
             if proj is None and amb is None:
                 proj = pair[i]
-            raw, _ = simulate_raw(proj, amb, s, _frame_rng(seed, fi, i) if s.noise else None)
-            _, linear, _ = process_raw(raw, s, isps[i], illuminant)
+            raw, _ = simulate_raw(proj, amb, s, _frame_rng(seed, fi, i) if s.noise else None,
+                                  setups[i].etendue_m2_sr, lens[i])
+            _, linear, _ = process_raw(raw, s, setups[i].isp, illuminant, resample[i])
             out[name].append(linear.mean(axis=2).astype(np.float32))
             if name == "white":
                 frac = (raw.astype(np.float32) - np.float32(s.black_level_dn)) / np.float32(s.full_scale_dn - s.black_level_dn)
@@ -462,9 +476,9 @@ def _capture_sensor(frames, ambient, sensors, isps, illuminant: str, seed: int) 
 
 
 @CAPTURE_METHODS.register("ideal")
-def _capture_ideal(frames, ambient, sensors, isps, illuminant: str, seed: int) -> Capture:
-    """Mean electrons / saturation capacity, grey = mean of R, G, B: no noise, mosaic, ISP or
-    quantisation (the decoder's own error)."""
+def _capture_ideal(frames, ambient, setups, illuminant, seed: int) -> Capture:
+    """Mean electrons / saturation capacity, grey = mean of R, G, B: no lens, noise, mosaic, ISP
+    or quantisation (the decoder's own error)."""
     from synth.camera.sensor import passes_to_electrons
 
     t0 = time.perf_counter()
@@ -473,7 +487,8 @@ def _capture_ideal(frames, ambient, sensors, isps, illuminant: str, seed: int) -
     for name, pair in frames.items():
         cams = []
         for i in range(2):
-            e = passes_to_electrons(pair[i], ambient[i], sensors[i]) / np.float32(sensors[i].saturation_e)
+            s = setups[i].sensor
+            e = passes_to_electrons(pair[i], ambient[i], s, setups[i].etendue_m2_sr) / np.float32(s.saturation_e)
             cams.append(np.minimum(e, 1.0).mean(axis=2).astype(np.float32))
             if name == "white":
                 sat.append(np.minimum(e.max(axis=2), 1.0))
@@ -683,11 +698,34 @@ class GraycodeResult:
     cost: dict[str, Any]
 
 
-def measure(renders: GraycodeRenders, sensors, isps, illuminant: str, gc: GraycodeConfig, rig: StereoRig, seed: int) -> GraycodeResult:
+def sequence_exposure(setups, white, ambient):
+    """One exposure per camera for the whole sequence, as a structured-light capture fixes it:
+    with ``camera.sensor.auto_exposure`` the camera meters the fully lit (white) frame through
+    its lens once; every frame is then captured at that exposure (auto exposure off). Without
+    auto exposure the configured ``exposure_s`` is used as is."""
+    import dataclasses
+
+    from synth.camera.optics import optical_image, optics_plan
+    from synth.camera.sensor import metered_exposure, passes_to_electrons
+
+    out = []
+    for i, s in enumerate(setups):
+        if not s.sensor.auto_exposure:
+            out.append(s)
+            continue
+        rate = passes_to_electrons(white[i], ambient[i], s.sensor.model_copy(update={"exposure_s": 1.0}), s.etendue_m2_sr)
+        plan = optics_plan(s.camera, s.optics, s.qe_name)
+        metered, _ = metered_exposure(optical_image(rate, plan) if plan.forms_image else rate, s.sensor)
+        out.append(dataclasses.replace(s, sensor=metered.model_copy(update={"auto_exposure": False})))
+    return tuple(out)
+
+
+def measure(renders: GraycodeRenders, setups, illuminant, gc: GraycodeConfig, rig: StereoRig, seed: int) -> GraycodeResult:
     """Capture (sensor stage only: no rendering), decode, triangulate and evaluate."""
     t0 = time.perf_counter()
     frames = renders.frame_passes()
-    cap = CAPTURE_METHODS.get_method(gc.capture, key="graycode.capture")(frames, renders.ambient, sensors, isps, illuminant, seed)
+    setups = sequence_exposure(setups, frames["white"], renders.ambient)
+    cap = CAPTURE_METHODS.get_method(gc.capture, key="graycode.capture")(frames, renders.ambient, setups, illuminant, seed)
     t1 = time.perf_counter()
     dec = tuple(decode_columns({f: cap.intensity[f][i] for f in cap.intensity}, renders.seq, gc.min_modulation) for i in range(2))
     disp = TRIANGULATION_METHODS.get_method(gc.triangulation, key="graycode.triangulation")(dec[0], dec[1], rig, gc)
@@ -701,17 +739,20 @@ def measure(renders: GraycodeRenders, sensors, isps, illuminant: str, gc: Grayco
 
 
 def camera_configs(ctx, overrides: dict[str, Any] | None = None):
-    """(sensors, isps) of the dataset config, with sensor-field overrides applied to both."""
-    cam = ctx.cfg.camera
-    sensors = cam.sensors()
+    """The two cameras' setups (:class:`synth.camera.pipeline.CameraSetup`: lens, sensor, ISP) of
+    the dataset config, with sensor-field overrides applied to both."""
+    import dataclasses
+
+    setups = ctx.camera_setups()
     if overrides:
         from synth.camera.sensor import SensorConfig
 
         bad = sorted(set(overrides) - set(SensorConfig.model_fields))
         if bad:
             raise ConfigError(f"unknown sensor key(s) {bad}; sweepable: albedo or a camera.sensor field")
-        sensors = tuple(SensorConfig.model_validate({**s.model_dump(), **overrides}) for s in sensors)
-    return sensors, cam.isps()
+        setups = tuple(dataclasses.replace(s, sensor=SensorConfig.model_validate({**s.sensor.model_dump(), **overrides}))
+                       for s in setups)
+    return setups
 
 
 def with_albedo(spec, albedo: float):
@@ -733,9 +774,9 @@ def simulate_graycode(ctx, spec, gc: GraycodeConfig | None = None, seed: int | N
     gc = gc or GraycodeConfig()
     seed = spec.seed if seed is None else int(seed)
     renders = render_graycode(ctx, spec, gc, seed)
-    sensors, isps = camera_configs(ctx, sensor_overrides)
-    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant)
-    return measure(renders, sensors, isps, illum, gc, ctx.rig, seed), renders
+    setups = camera_configs(ctx, sensor_overrides)
+    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
+    return measure(renders, setups, illum, gc, ctx.rig, seed), renders
 
 
 def parse_sweep(text: str) -> tuple[str, list[float]]:
@@ -766,17 +807,17 @@ def sweep(ctx, spec, key: str, values: list[float], gc: GraycodeConfig | None = 
 
     gc = gc or GraycodeConfig()
     seed = spec.seed if seed is None else int(seed)
-    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant)
+    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     rows = []
     for v in values:
         rendered_now = key == "albedo" or renders is None
         if key == "albedo":
             renders = render_graycode(ctx, with_albedo(spec, v), gc, seed)
-            sensors, isps = camera_configs(ctx)
+            setups = camera_configs(ctx)
         else:
             renders = renders or render_graycode(ctx, spec, gc, seed)
-            sensors, isps = camera_configs(ctx, {key: v})
-        res = measure(renders, sensors, isps, illum, gc, ctx.rig, seed)
+            setups = camera_configs(ctx, {key: v})
+        res = measure(renders, setups, illum, gc, ctx.rig, seed)
         c = res.cost
         rows.append({key: v, **{k: res.metrics[k] for k in CURVE_KEYS},
                      **{f"fail_{k}": f for k, f in res.metrics["failure_fraction"].items() if k != "ok"},

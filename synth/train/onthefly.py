@@ -107,7 +107,8 @@ def develop_sample(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Left and right uint8 [H, W, 3] images of ``cfg.output`` and the drawn parameters."""
     from synth.camera.pipeline import develop_pair, resolve_illuminant
-    from synth.io import read_exr
+    from synth.dataset.writer import context_for
+    from synth.io.passes import read_pass
     from synth.scene.spec import load_scene
 
     folder = Path(folder)
@@ -119,10 +120,12 @@ def develop_sample(
         p = folder / f"{name}.exr"
         if not p.is_file():
             raise ConfigError(f"input 'ppn_onthefly': {p} is missing (generate with export.write_linear_passes=true)")
-        passes[name] = read_exr(p)["RGB"].astype(np.float32)
+        passes[name] = read_pass(p)
     spec = load_scene(folder / "scene.yaml")
-    illum = resolve_illuminant(gcfg.camera.wb_illuminant, spec.ambient.illuminant)
-    cams = develop_pair((passes["proj0"], passes["proj1"]), (passes["amb0"], passes["amb1"]),
-                        gcfg.camera.sensors(), gcfg.camera.isps(), gcfg.ppn, illum, noise_seed)
+    ctx = context_for(gcfg)
+    illum = resolve_illuminant(gcfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
+    cams = develop_pair((passes["proj0"].total, passes["proj1"].total), (passes["amb0"].total, passes["amb1"].total),
+                        ctx.camera_setups(), gcfg.ppn, illum, noise_seed,
+                        (passes["proj0"].primaries, passes["proj1"].primaries))
     pick = (lambda c: c.ppn_u8) if cfg.output == "ppn" else (lambda c: c.rgb_u8)
     return pick(cams[0]), pick(cams[1]), {"params": values, "noise_seed": noise_seed}

@@ -1,0 +1,410 @@
+"""The projector as a device, against closed forms: the three-step phase error of a gamma
+response (and its precompensation), the DLP colour sequence's gains and phase bias, the thin-lens
+projector's defocus, the slide warps of its lens, sweeps of the post-render parts, and the
+invariance of the GT files."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from synthtest import crosstalk_matrix, decode_phase, run_synth, tiny_config, wrapped
+
+from synth.config import config_from_dict
+from synth.errors import ConfigError
+from synth.rig.geometry import RigConfig, build_rig
+from synth.rig.pattern import PatternConfig, make_pattern, phase_to_rgb
+from synth.rig.projector import (
+    ProjectorOpticsConfig,
+    ProjectorResponseConfig,
+    ProjectorSequenceConfig,
+    drive_to_emission,
+    emission_to_drive,
+    load_response_lut,
+    sequence_gains,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# --------------------------------------------------------------------------------------------
+# Response: the three-step phase error of a gamma curve
+# --------------------------------------------------------------------------------------------
+
+
+def gamma_phase_error(phi: np.ndarray, gamma: float, a: float = 0.5, b: float = 0.5, n_terms: int = 24) -> np.ndarray:
+    """The analytic three-step error of I_k = f(a + b cos(φ + δ_k)), f(x) = x^γ: with the cosine
+    series f(a + b cos θ) = Σ c_n cos nθ, the decoder keeps the harmonics n ≢ 0 (mod 3), the
+    n ≡ 2 ones with the opposite sign of sin: φ' = atan2(Σ± c_n sin nφ, Σ c_n cos nφ). The leading
+    term is the third harmonic -(c_2/c_1) sin 3φ."""
+    theta = np.linspace(0.0, 2 * np.pi, 4097)[:-1]
+    vals = np.clip(a + b * np.cos(theta), 0, None) ** gamma
+    c = [np.mean(vals * np.cos(n * theta)) * (1 if n == 0 else 2) for n in range(n_terms)]
+    phi = np.asarray(phi, dtype=np.float64)
+    ys = sum((1 if n % 3 == 1 else -1) * c[n] * np.sin(n * phi) for n in range(1, n_terms) if n % 3)
+    xs = sum(c[n] * np.cos(n * phi) for n in range(1, n_terms) if n % 3)
+    return wrapped(np.arctan2(ys, xs) - phi)
+
+
+def test_gamma_phase_error_closed_form_and_its_size():
+    phi = np.linspace(-np.pi, np.pi, 721)
+    drive = phase_to_rgb(phi, 0.5, 0.5)
+    cfg = ProjectorResponseConfig(model="gamma", gamma=2.2, contrast_ratio=1e30)
+    measured = wrapped(decode_phase(drive_to_emission(drive, cfg).astype(np.float64)) - phi)
+    predicted = gamma_phase_error(phi, 2.2)
+    np.testing.assert_allclose(measured, predicted, atol=2e-6)
+    rms = float(np.sqrt(np.mean(predicted**2)))
+    assert rms == pytest.approx(0.2, abs=0.02)  # the guide's figure: 0.2 rad RMS at γ = 2.2, a = b = 0.5
+    # dominated by the third harmonic
+    third = 2 * np.mean(predicted * np.sin(3 * phi))
+    assert np.sqrt(np.mean((predicted - third * np.sin(3 * phi)) ** 2)) < 0.15 * rms
+    # and a black level is a constant the decoder cancels
+    with_black = ProjectorResponseConfig(model="gamma", gamma=2.2, contrast_ratio=200)
+    e2 = wrapped(decode_phase(drive_to_emission(drive, with_black).astype(np.float64)) - phi)
+    np.testing.assert_allclose(e2, predicted, atol=2e-6)
+
+
+def test_precompensation_inverts_every_response_model():
+    x = np.linspace(0, 1, 101)[:, None].repeat(3, axis=1)
+    for cfg in (ProjectorResponseConfig(model="gamma", gamma=(2.4, 2.2, 1.9), contrast_ratio=1e30),
+                ProjectorResponseConfig(model="lut", contrast_ratio=1e30),
+                ProjectorResponseConfig(model="linear")):
+        np.testing.assert_allclose(drive_to_emission(emission_to_drive(x, cfg), cfg), x, atol=2e-6)
+    drive, light = load_response_lut("projector_response_dlp_approx")
+    assert drive.shape == (256,) and np.all(np.diff(light, axis=0) >= 0)
+    # the identity curve hands the array back untouched
+    a = np.random.default_rng(0).random((4, 5, 3)).astype(np.float32)
+    assert drive_to_emission(a, ProjectorResponseConfig(model="linear")) is a
+
+
+def test_response_and_sequence_errors_name_the_key():
+    with pytest.raises(ConfigError, match=r"rig\.projector\.response\.model"):
+        config_from_dict({"rig": {"projector": {"response": {"model": "s_curve"}}}})
+    with pytest.raises(ConfigError, match=r"rig\.projector\.sequence\.segments"):
+        config_from_dict({"rig": {"projector": {"sequence": {"segments": [["R", 0.5], ["G", 0.6], ["B", 0.1]]}}}})
+    with pytest.raises(ConfigError, match=r"rig\.projector\.optics.*unknown projector lens model"):
+        config_from_dict({"rig": {"projector": {"optics": {"model": "zoom"}}}})
+    with pytest.raises(ConfigError, match="pattern.precompensate"):
+        make_pattern(PatternConfig(precompensate=True))
+
+
+# --------------------------------------------------------------------------------------------
+# Rendered plane: gamma error and precompensation
+# --------------------------------------------------------------------------------------------
+
+SCALE = 0.05
+CELL = 32
+
+
+def _plane_phase_errors(spectral_inputs, sets: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Render plane_1m's projector pass through a projector configured by ``sets`` (camera and
+    projector pinholes), unmix the QE crosstalk, decode, and compare with the ideal pattern phase
+    at each pixel's projection, on cell interiors. Returns (errors, pattern phases)."""
+    from synth.config import load_config
+    from synth.dataset.writer import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.analytic import plane_scene
+
+    cfg = load_config(None, [f"rig.resolution_scale={SCALE}", f"pattern.cell_px={CELL}", "camera.optics.model=pinhole",
+                             "rig.projector.optics.model=pinhole", "render.projector_spectral=exact",
+                             "render.projector_spp=4", "render.projector_max_depth=2", *sets])
+    ctx = GenerationContext.build(cfg)
+    r = render_sample(plane_scene(1.0), ctx.rig, ctx.projector_image, ctx.spectra, cfg.render, 3, passes=("projector",))
+    rig, g = ctx.rig, r.gt[0]
+    drives = np.einsum("ck,hwk->hwc", np.linalg.inv(crosstalk_matrix(ctx.spectra, rig.projector.power_w)),
+                       r.projector[0].astype(np.float64))
+    uv = rig.projector.project(g.position_m.astype(np.float64))
+    margin = 0.5 * rig.projector.fx_px / rig.left.fx_px + 1.0
+    fu, fv = np.mod(uv[..., 0] + 0.5, CELL), np.mod(uv[..., 1] + 0.5, CELL)
+    iu, iv = np.rint(uv[..., 0]).astype(int), np.rint(uv[..., 1]).astype(int)
+    h, w = ctx.pattern.phase_rad.shape
+    ok = g.lit & (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    ok &= (fu > margin) & (fu < CELL - margin) & (fv > margin) & (fv < CELL - margin)
+    ref = ctx.pattern.phase_rad[np.clip(iv, 0, h - 1), np.clip(iu, 0, w - 1)].astype(np.float64)
+    return wrapped(decode_phase(drives) - ref)[ok], ref[ok]
+
+
+@pytest.mark.render
+def test_rendered_gamma_error_matches_the_closed_form(spectral_inputs):
+    e, phi = _plane_phase_errors(spectral_inputs, ["rig.projector.response={model: gamma, gamma: 2.2}"])
+    predicted = gamma_phase_error(phi, 2.2)
+    assert e.size > 200
+    rms_e, rms_p = float(np.sqrt(np.mean(e**2))), float(np.sqrt(np.mean(predicted**2)))
+    print(f"gamma 2.2 on a rendered plane: {e.size} px, RMS {rms_e:.4f} rad, predicted {rms_p:.4f} rad")
+    assert rms_e == pytest.approx(rms_p, rel=0.05)  # the issue's 5 %
+    assert float(np.sqrt(np.mean((e - predicted) ** 2))) < 0.05 * rms_p
+
+
+@pytest.mark.render
+def test_precompensated_pattern_brings_the_error_under_5_mrad(spectral_inputs):
+    e, _ = _plane_phase_errors(spectral_inputs, ["rig.projector.response={model: gamma, gamma: 2.2}",
+                                                 "pattern.precompensate=true"])
+    rms = float(np.sqrt(np.mean(e**2)))
+    print(f"precompensated: RMS {rms * 1e3:.3f} mrad")
+    assert e.size > 200 and rms <= 5e-3
+    # the shipped per-primary LUT, precompensated, too
+    e_lut, _ = _plane_phase_errors(spectral_inputs, ["rig.projector.response={model: lut}", "pattern.precompensate=true"])
+    assert float(np.sqrt(np.mean(e_lut**2))) <= 5e-3
+
+
+# --------------------------------------------------------------------------------------------
+# DLP colour sequence
+# --------------------------------------------------------------------------------------------
+
+
+def test_whole_cycles_give_balanced_primaries():
+    seq = ProjectorSequenceConfig()
+    for k in (1, 2, 3, 7):
+        for phase in (0.0, 0.13, 0.5, 0.99):
+            np.testing.assert_allclose(sequence_gains(seq, k / seq.frame_rate_hz, phase), 1.0, atol=1e-12)
+            np.testing.assert_allclose(sequence_gains(seq, k * seq.cycle_s, phase), 1.0, atol=1e-12)
+    assert np.all(sequence_gains(ProjectorSequenceConfig(model="continuous"), 0.0123, 0.4) == 1.0)
+
+
+def test_half_segment_offset_gives_the_predicted_imbalance():
+    """n cycles plus half of the red segment, starting where red starts: red gets δ = d_R C / 2
+    more than n cycles give it, the others nothing more: g_R = (n d_R C + δ) / (d_R T),
+    g_G = n d_G C / (d_G T), g_B likewise, T = n C + δ."""
+    seq = ProjectorSequenceConfig()
+    c = seq.cycle_s
+    d = seq.duty()
+    n = 3
+    delta = 0.5 * d[0] * c
+    t = n * c + delta
+    g = sequence_gains(seq, t, 0.0)
+    expected = np.array([(n * d[0] * c + delta) / (d[0] * t), n * c / t, n * c / t])
+    np.testing.assert_allclose(g, expected, rtol=1e-12)
+    assert g[0] > 1.0 > g[1]
+
+
+@pytest.mark.render
+def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs):
+    """Through the camera stage (noise off, no WB/CCM, pinhole lens): the light of each primary
+    recovered with M⁻¹ scales by its closed-form gain, and the decoded phase moves by the
+    closed-form bias of unequal gains on a + b cos(φ + δ_k)."""
+    from synth.camera.pipeline import develop_camera
+    from synth.camera.ppn import PpnConfig
+    from synth.config import load_config
+    from synth.dataset.writer import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.analytic import plane_scene
+
+    cell = 64
+    seq = ProjectorSequenceConfig()
+    t = 1.3 * seq.cycle_s  # 1.3 colour cycles: 30 % of a cycle more for some primaries
+    base = [f"rig.resolution_scale=0.2", f"pattern.cell_px={cell}", "camera.optics.model=pinhole",
+            "rig.projector.optics.model=pinhole", "rig.projector.response.model=linear",
+            "render.projector_spectral=exact", "render.projector_spp=4", "render.projector_max_depth=2",
+            # 5.4 ms at this binning would saturate: the projector pass is scaled to < 60 % of the full well
+            f"camera.sensor={{noise: false, auto_exposure: false, exposure_s: {t!r}, dark_current_e_per_s: 0, projector_gain: 0.1}}",
+            "camera.isp={white_balance: none, ccm: identity, demosaic: bilinear}"]
+    ctx = GenerationContext.build(load_config(None, base))
+    r = render_sample(plane_scene(1.0, ambient_radiance_w_m2_sr_nm=0.0), ctx.rig, ctx.projector_image, ctx.spectra,
+                      ctx.cfg.render, 3, passes=("projector",))
+    g = sequence_gains(seq, t, 0.2)
+    setups = {name: ctx.camera_setups()[0] for name in ("flat", "dlp")}
+    import dataclasses
+
+    setups["flat"] = dataclasses.replace(setups["flat"], sequence=ProjectorSequenceConfig(model="continuous"))
+    setups["dlp"] = dataclasses.replace(setups["dlp"], sequence=seq)
+    lin = {k: develop_camera(r.projector[0], r.ambient[0], s, PpnConfig(), "D65", np.random.default_rng(0),
+                             r.projector_primaries[0], 0.2).linear_rgb.astype(np.float64) for k, s in setups.items()}
+    minv = np.linalg.inv(crosstalk_matrix(ctx.spectra, ctx.rig.projector.power_w))
+    uv = ctx.rig.projector.project(r.gt[0].position_m.astype(np.float64))
+    margin = 2 * ctx.rig.projector.fx_px / ctx.rig.left.fx_px + 2
+    fu, fv = np.mod(uv[..., 0] + 0.5, cell), np.mod(uv[..., 1] + 0.5, cell)
+    ok = r.gt[0].lit & (fu > margin) & (fu < cell - margin) & (fv > margin) & (fv < cell - margin)
+    pw, ph = ctx.rig.projector.width_px, ctx.rig.projector.height_px
+    ok &= (uv[..., 0] > margin) & (uv[..., 0] < pw - margin) & (uv[..., 1] > margin) & (uv[..., 1] < ph - margin)
+    ok[:3], ok[-3:], ok[:, :3], ok[:, -3:] = False, False, False, False  # the demosaicer's image border
+    prim = {k: np.einsum("kc,nc->nk", minv, v[ok]) for k, v in lin.items()}  # M⁻¹ per pixel
+    ratio = np.median(prim["dlp"] / prim["flat"], axis=0)
+    print("primary gains: closed form", g, "measured", ratio)
+    np.testing.assert_allclose(ratio, g, rtol=5e-3, atol=2e-3)  # 12-bit quantisation of the camera
+    # phase: unequal gains on the three-step signal
+    phi_flat, phi_dlp = decode_phase(prim["flat"]), decode_phase(prim["dlp"])
+    iu, iv = np.rint(uv[..., 0]).astype(int)[ok], np.rint(uv[..., 1]).astype(int)[ok]
+    phi = ctx.pattern.phase_rad[iv, iu].astype(np.float64)
+    ideal = phase_to_rgb(phi, 0.5, 0.5)
+    bias = wrapped(decode_phase(ideal * g) - decode_phase(ideal))
+    np.testing.assert_allclose(wrapped(phi_dlp - phi_flat), bias, atol=5e-3)
+    assert np.sqrt(np.mean(bias**2)) > 0.05  # the imbalance matters
+
+
+# --------------------------------------------------------------------------------------------
+# Projector defocus (the thin-lens emitter)
+# --------------------------------------------------------------------------------------------
+
+
+def _disc(diameter_px: float, oversample: int = 16) -> np.ndarray:
+    r = diameter_px / 2
+    n = int(math.ceil(r)) + 1
+    s = (np.arange((2 * n + 1) * oversample) + 0.5) / oversample - n - 0.5
+    xx, yy = np.meshgrid(s, s)
+    k = (np.hypot(xx, yy) <= r).reshape(2 * n + 1, oversample, 2 * n + 1, oversample).sum(axis=(1, 3))
+    return (k / k.sum()).astype(np.float32)
+
+
+def _modulation(img: np.ndarray) -> float:
+    from synth.camera.ppn import PpnConfig, ppn
+
+    h, w, _ = img.shape
+    return float(ppn(img.astype(np.float64), PpnConfig(min_modulation=0)).modulation[h // 4:3 * h // 4, w // 4:3 * w // 4].mean())
+
+
+@pytest.fixture(scope="module")
+def projector_defocus(spectral_inputs):
+    """A fringe (8 camera px at 0.15 scale) on planes at 0.6 m and at the focus distance (1 m),
+    with the pinhole and a thin-lens projector of aperture radius 6 mm, and the pinhole projector
+    showing the pattern blurred by the closed-form circle of confusion at 0.6 m."""
+    from synth.config import load_config
+    from synth.dataset.writer import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.analytic import plane_scene
+
+    out = {}
+    lens = "{model: thinlens, f_number: 1.0, focal_length_mm: 12.0, focus_distance_m: 1.0, lateral_ca_ppm: [0, 0, 0], distortion: [0, 0]}"
+    for name, optics in (("pin", "{model: pinhole}"), ("thin", lens)):
+        cfg = load_config(None, ["rig.resolution_scale=0.15", "pattern={scramble: none, cell_px: 4, period_cells: 10}",
+                                 "camera.optics.model=pinhole", f"rig.projector.optics={optics}",
+                                 "rig.projector.response.model=linear", "render.projector_spp=64",
+                                 "render.projector_max_depth=2"])
+        ctx = GenerationContext.build(cfg)
+        for z in (0.6, 1.0):
+            out[name, z] = render_sample(plane_scene(z, ambient_radiance_w_m2_sr_nm=0.0), ctx.rig, ctx.projector_image,
+                                         ctx.spectra, cfg.render, 2, passes=("projector",)).projector[0]
+        out["rig"], out["optics", name], out["ctx", name] = ctx.rig, cfg.rig.projector.optics, ctx
+    ctx = out["ctx", "pin"]
+    c = out["optics", "thin"].circle_of_confusion_px(0.6, ctx.rig.projector.fx_px)
+    blurred = cv2.filter2D(np.ascontiguousarray(ctx.projector_image), -1, _disc(c), borderType=cv2.BORDER_REFLECT)
+    out["predicted"] = render_sample(plane_scene(0.6, ambient_radiance_w_m2_sr_nm=0.0), ctx.rig, blurred, ctx.spectra,
+                                     ctx.cfg.render, 2, passes=("projector",)).projector[0]
+    return out
+
+
+@pytest.mark.render
+def test_projector_defocus_follows_its_circle_of_confusion(projector_defocus):
+    r = projector_defocus
+    rig = r["rig"]
+    c_proj = r["optics", "thin"].circle_of_confusion_px(0.6, rig.projector.fx_px)
+    assert c_proj == pytest.approx(12.29, abs=0.01)  # 2 R fx |1/z - 1/S|, projector pixels
+    m_pin, m_thin, m_pred = _modulation(r["pin", 0.6]), _modulation(r["thin", 0.6]), _modulation(r["predicted"])
+    print(f"projector defocus at 0.6 m: CoC {c_proj:.2f} proj px; modulation of the pattern blurred by that disc "
+          f"{m_pred / m_pin:.3f}, thin-lens render {m_thin / m_pin:.3f}")
+    assert m_pred / m_pin < 0.92
+    # measured 0.897 and 0.898 (with ldsampler's correlated dimensions the render gave 0.923)
+    assert m_thin / m_pin == pytest.approx(m_pred / m_pin, rel=0.10)
+    assert m_thin / m_pin == pytest.approx(m_pred / m_pin, abs=0.01)
+    # in focus: as sharp as the pinhole projector, and the same light
+    assert _modulation(r["thin", 1.0]) / _modulation(r["pin", 1.0]) == pytest.approx(1.0, abs=0.02)
+    assert float(r["thin", 1.0].mean()) == pytest.approx(float(r["pin", 1.0].mean()), rel=0.01)
+
+
+def test_projector_lens_defaults_and_circle_of_confusion():
+    o = ProjectorOpticsConfig()
+    assert o.thin_lens and o.focus_distance_m == 0.75 and o.warps_slide
+    fx = build_rig(RigConfig(), 1280, 720).projector.fx_px
+    assert o.circle_of_confusion_px(0.5, fx) == pytest.approx(o.circle_of_confusion_px(1.5, fx), rel=1e-9)
+    assert ProjectorOpticsConfig(model="pinhole").circle_of_confusion_px(0.5, fx) == 0.0
+    assert not ProjectorOpticsConfig(model="pinhole").warps_slide
+
+
+@pytest.mark.render
+def test_slide_warps_move_each_primary_by_magnification_and_distortion():
+    """The texture lookup of primary k towards the direction x comes from the slide point s with
+    s (1 + k1 s²) = x / (1 + m_k) (radial distortion, lateral colour): a slide whose value encodes
+    its column shows where each primary's lookup lands."""
+    import drjit as dr
+
+    from synth.render.backend import mitsuba
+    from synth.render.projector import pattern_texture_class, slide_warps
+
+    mi = mitsuba()
+    pattern_texture_class()
+    w, h, fov, k1 = 1280, 720, 45.0, 0.05
+    optics = ProjectorOpticsConfig(model="pinhole", lateral_ca_ppm=(5000.0, 0.0, -5000.0), distortion=(k1, 0.0))
+    warps = slide_warps(optics, w, h, fov)
+    fx = warps[1]
+    tex = mi.load_dict({"type": "synth_spectral_pattern"})
+    col = np.repeat(((np.arange(w) + 0.5) / w)[None, :, None], h, axis=0).repeat(3, axis=2).astype(np.float32)
+    tex.configure(col, 400.0, 300.0, np.ones((2, 3)), warps)  # spectral coefficient 1 over 400-700 nm
+    u = np.array([0.5, 0.6, 0.75, 0.9])
+    for k, m in enumerate(optics.lateral_ca_ppm):
+        tex.set_primary(k)
+        si = dr.zeros(mi.SurfaceInteraction3f, len(u))
+        si.uv = mi.Point2f(u, np.full_like(u, 0.5))
+        si.wavelengths = mi.UnpolarizedSpectrum(500.0)
+        val = np.array(tex.eval(si))[0]
+        x = (u * w - 0.5 * w) / fx / (1 + m * 1e-6)
+        s = np.array([min((r.real for r in np.roots([k1, 0, 1, -xi]) if abs(r.imag) < 1e-9), key=abs) for xi in x])
+        expected = (np.floor(s * fx + 0.5 * w) + 0.5) / w  # the nearest lookup returns the column's centre
+        np.testing.assert_allclose(val, expected, atol=1.01 / w)
+        if k == 0:  # red is magnified outwards: at the edge it looks further in than green
+            red = val
+        if k == 1:
+            assert red[-1] < val[-1] and abs(red[0] - val[0]) < 1e-6
+    tex.set_primary(None)
+
+
+# --------------------------------------------------------------------------------------------
+# Datasets: GT invariance, sweeps of the post-render parts
+# --------------------------------------------------------------------------------------------
+
+GT_FILES = ("disp0.pfm", "disp1.pfm", "depth0.exr", "depth1.exr", "mask0nocc.png", "mask1nocc.png",
+            "mask0lit.png", "mask1lit.png", "calib.txt")
+
+
+def _digest(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def projector_dataset(tmp_path_factory):
+    d = tmp_path_factory.mktemp("projds")
+    # a free-running exposure: the anti-flicker default (whole colour cycles) would balance the
+    # primaries whatever the start phase
+    cfg = tiny_config(d / "tiny.yaml", seed=2, camera={"sensor": {"auto_exposure_sync": "free"}})
+    out = {}
+    for name, sets in (("ideal", ["rig.projector.response.model=linear", "rig.projector.optics.model=pinhole",
+                                  "rig.projector.sequence.model=continuous"]),
+                       ("device", []),
+                       ("phase", ["rig.projector.sequence.start_phase=0.3"])):
+        out[name] = d / name
+        run_synth("generate", "--config", str(cfg), "--num", "1", "--out", str(out[name]), "--workers", "1",
+                  "--no-progress", *sum((["--set", s] for s in sets), []))
+    return out
+
+
+@pytest.mark.render
+def test_gt_files_are_identical_whatever_the_projector(projector_dataset):
+    s = {k: v / "samples" / "000000" for k, v in projector_dataset.items()}
+    for f in GT_FILES:
+        assert _digest(s["ideal"] / f) == _digest(s["device"] / f), f
+    assert _digest(s["ideal"] / "im0.png") != _digest(s["device"] / "im0.png")
+    # the pattern phase saved with the dataset stays the ideal one
+    assert _digest(projector_dataset["ideal"] / "pattern_phase.npy") == _digest(projector_dataset["device"] / "pattern_phase.npy")
+
+
+@pytest.mark.render
+def test_sweeping_the_colour_sequence_equals_generate(projector_dataset, tmp_path):
+    out = tmp_path / "sw"
+    run_synth("sweep", str(projector_dataset["device"]), "--set", "projector.sequence.start_phase=0.3",
+              "--out", str(out), "--no-progress")
+    a = out / "v000" / "samples" / "000000"
+    b = projector_dataset["phase"] / "samples" / "000000"
+    for f in ("im0.png", "im1.png", "raw0.png", "ppn0.png", "ppn1.exr"):
+        assert _digest(a / f) == _digest(b / f), f
+    assert _digest(a / "im0.png") != _digest(projector_dataset["device"] / "samples" / "000000" / "im0.png")
+
+
+def test_rendered_projector_keys_are_refused_by_sweep(projector_dataset, tmp_path):
+    r = run_synth("sweep", str(projector_dataset["device"]), "--set", "projector.response.gamma=1.8", "--out",
+                  str(tmp_path / "x"), check=False)
+    assert r.returncode == 2 and "needs synth generate" in r.stderr, r.stderr
+    r = run_synth("sweep", str(projector_dataset["device"]), "--set", "rig.projector.optics.focus_distance_m=1.0",
+                  "--out", str(tmp_path / "y"), check=False)
+    assert r.returncode == 2 and "synth generate" in r.stderr, r.stderr
