@@ -77,6 +77,11 @@ rig:
       # radial distortion (k1, k2) of the projected image on normalised coordinates (positive:
       # pincushion)
       distortion: [0.02, 0.0]
+      # how the thin lens's defocus is rendered: 'prefiltered' (the pattern blurred by the circle
+      # of confusion at each point's distance, from a stack of disc-blurred patterns blended
+      # between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random
+      # point of the lens per sample: exact in the mean, noisy)
+      defocus: prefiltered
   # render resolution / native resolution (intrinsics scale with it; a render pixel is a bin of
   # native pixels). The default 1/3 (640x400) is the demo preset's; render_configs/paper.yaml
   # renders at 1.0
@@ -213,22 +218,50 @@ render:
   # samples per pixel, projector pass (per render)
   projector_spp: 16
   # samples per pixel, ambient pass (per render)
-  ambient_spp: 4
+  ambient_spp: 16
   # Mitsuba sampler for the radiance passes. 'multijitter' (correlated multi-jittered) is the
   # default: 'ldsampler' draws every 2-D dimension from one scrambled (0,2) point set, only
   # permuted, which correlates the thin lenses' aperture samples with the pixel samples and biases
   # defocus (measured: a thin-lens projector's blur came out 25 % too weak)
   sampler: multijitter
-  # path length in the projector pass (2 = direct light only)
-  projector_max_depth: 3
+  # sampler of the projector pass (None: 'sampler'). 'grid' (the non-jittered stratified sampler:
+  # the strata's centres) with projector_filter 'box' integrates each pixel's footprint on a
+  # fronto-parallel surface exactly, so the pass carries almost no Monte Carlo noise; only slanted
+  # surfaces and curvature leave a small deterministic quadrature error
+  projector_sampler: grid
+  # path length in the projector pass (2 = direct light only, the default; 3 adds one
+  # interreflection, at a cost in noise: measured on a sampled scene with glossy objects, 0.2 rad
+  # of phase noise from the interreflections at 4 spp, against 0.016 rad for the direct light at
+  # 64; see projector_indirect_spp)
+  projector_max_depth: 2
+  # with projector_max_depth > 2: render the interreflections apart, at this sample count (the
+  # path tracer at projector_max_depth minus the path tracer at depth 2, same seed: the direct
+  # light cancels exactly), and the direct light with the cheap direct integrator at
+  # projector_spp; None: one path tracer at projector_spp for both
+  projector_indirect_spp: null
   # path length in the ambient pass (2 = direct light only, the default: ambient interreflections
   # are a small, smooth term)
   ambient_max_depth: 2
-  # how the projector pass is split into renders: 'exact' (9 per camera, primary x channel; no
-  # spectral noise on neutral surfaces), 'primary' (3 per camera, one per LED with a three-band
-  # film; unbiased, 2-6 % per-pixel spectral noise at 4 spp) or 'factorised' (3 per camera; up to
-  # ~5 % bias on saturated colours); see synth.render.compile
+  # how the projector pass is split into renders (synth.render.compile): 'primary' (3 per camera,
+  # one per LED with a three-band film: each ray's four wavelengths stratified across the LED
+  # line; the default), 'exact' (9 per camera, primary x channel: no spectral noise at all),
+  # 'joint' (1 per camera, a 10-band film, one wavelength per LED line and ray: at speckle edges
+  # which wavelength meets which sub-pixel position matters, 3x the phase error of 'primary' at
+  # the same samples), 'factorised' (3 per camera; up to ~5 % bias on saturated colours) or
+  # 'joint_factorised' (1 per camera, 4 bands; its factorisation bias, 0.015 rad of phase on
+  # sampled scenes, exceeds the noise budget). Measured on 3 sampled scenes at 640x400 with a 4 x
+  # 4 grid, phase against a converged reference: exact 0.0062 rad, primary 0.0076, joint 0.017
   projector_spectral: primary
+  # how the ambient pass is split into renders: 'channel' (3 per camera, one per camera channel)
+  # or 'joint' (1 per camera, a three-band film); see synth.render.compile
+  ambient_spectral: joint
+  # lookup of the projector pattern: 'box' (the exact average of the pixel-constant pattern over
+  # the footprint of one sample's stratum, 0.5 fx_p/fx_c/sqrt(spp) projector px each side on a
+  # fronto-parallel surface: the strata tile the camera pixel, so the pixel's integral is kept and
+  # the cell edges no longer jump between samples; the default), 'nearest' (each projector pixel a
+  # constant square: a point lookup) or 'bilinear' (the average over a one-projector-pixel box:
+  # more blur)
+  projector_filter: box
   # largest allowed GT reprojection error
   gt_tolerance_px: 0.01
 camera:
@@ -359,6 +392,11 @@ camera:
       rotation_deg: [0.0, 0.0, 0.0]
       # relative error of the calibrated focal length (0.001 = +0.1 %)
       focal_error: 0.0
+    # how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT depth: each
+    # pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise,
+    # sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact,
+    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus
+    defocus: depth
     # interpolation of the rectification remap (OpenCV), as the user's stereo pipeline would run
     # it
     rectify_interpolation: linear
@@ -390,6 +428,11 @@ export:
   # store the projector pass split by primary (layers primary_r, primary_g of proj*.exr), so that
   # sweeps can vary the DLP colour sequence and the per-primary gains
   write_projector_primaries: true
+  # how proj*.exr stores the split by primary (synth.io.passes.PRIMARY_SPLITS): 'shares' (two
+  # one-channel layers, each primary's light summed over the camera channels; a channel's light is
+  # split in proportion, exact where the reflectance is constant across each LED line, and the
+  # split always sums to the pass: 5 channels instead of 9) or 'channels' (two RGB layers, exact)
+  primary_split: shares
   # how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 with an
   # exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are
   # developed from the stored precision either way, so sweeps reproduce them bit for bit
@@ -400,6 +443,9 @@ export:
   write_raw: true
   # ppn{0,1}.png/.exr, the phase pre-normalized images
   write_ppn: true
+  # precision of ppn{0,1}.exr: 'half' (float16: the phase to 2^-9 rad = 0.002 rad near ±π, 15x
+  # below the sensor's phase noise; a third of the bytes) or 'float32'
+  ppn_exr_precision: half
   # train:val:test, per block of their sum
   split_ratios: [6, 2, 2]
   # calib.txt ndisp is rounded up to a multiple of this

@@ -1,18 +1,19 @@
-# The paper's rig at full resolution: two 1920x1200 Basler acA1920-40gc (IMX249, 5.86 um, 12 mm),
-# 165 mm baseline, a 1280x720 DLP LED projector between them, objects at 0.5-1.5 m
-# (disparity about 225-680 px). At full resolution a speckle cell (4 projector px) spans about
-# five camera pixels at 1 m, so the projector pass needs fewer samples than at 1/3 scale.
-# The projector pass keeps interreflections (path depth 3); the ambient pass is direct light.
+# The paper's rig at full resolution: two 1920x1200 Basler acA1920-40gc (IMX249, 5.86 um, 12 mm,
+# f/4 thin lens focused at 0.75 m), 165 mm baseline, a 1280x720 DLP LED projector between them
+# (gamma response, precompensated pattern, thin-lens optics, colour sequence), objects at
+# 0.5-1.5 m (disparity about 225-680 px). Everything not set here is render_configs/default.yaml
+# (the built-in defaults).
+# At full resolution a camera pixel covers 0.75 projector pixels (a speckle cell, 4 projector px,
+# spans about five camera pixels at 1 m), so fewer of them straddle cell edges than at 1/3 scale
+# and the projector pass needs fewer samples: a 4 x 4 grid with the box pre-filter.
+# Noise budget and seconds per pair: the `noise` and `fullres` sections of `make bench`.
 schema_version: 1
 seed: 0
 rig:
   resolution_scale: 1.0
 render:
-  projector_spectral: exact
-  projector_spp: 4
-  projector_max_depth: 3
+  projector_spp: 16
   ambient_spp: 4
-  ambient_max_depth: 2
 camera:
   sensor:
     # metered per frame from the linear passes (99th percentile at 80 % of the full well),

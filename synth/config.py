@@ -9,13 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from synth.config_base import StrictModel, validation_error_to_config_error
-from synth.errors import ConfigError
+from synth.errors import ConfigError, InputFileError
 from synth.camera.isp import IspConfig
 from synth.rig.pattern import PatternConfig
 from synth.camera.pipeline import CameraSetup
@@ -79,6 +79,11 @@ class ExportConfig(StrictModel):
     write_projector_primaries: bool = Field(
         True, description="store the projector pass split by primary (layers primary_r, primary_g of proj*.exr), "
         "so that sweeps can vary the DLP colour sequence and the per-primary gains")
+    primary_split: str = Field(
+        "shares", description="how proj*.exr stores the split by primary (synth.io.passes.PRIMARY_SPLITS): "
+        "'shares' (two one-channel layers, each primary's light summed over the camera channels; a channel's "
+        "light is split in proportion, exact where the reflectance is constant across each LED line, and the "
+        "split always sums to the pass: 5 channels instead of 9) or 'channels' (two RGB layers, exact)")
     pass_encoding: str = Field(
         "half", description="how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 "
         "with an exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are "
@@ -86,6 +91,9 @@ class ExportConfig(StrictModel):
     write_normals: bool = Field(True, description="normal{0,1}.exr")
     write_raw: bool = Field(True, description="raw{0,1}.png, the 16-bit Bayer mosaic")
     write_ppn: bool = Field(True, description="ppn{0,1}.png/.exr, the phase pre-normalized images")
+    ppn_exr_precision: Literal["half", "float32"] = Field(
+        "half", description="precision of ppn{0,1}.exr: 'half' (float16: the phase to 2^-9 rad = 0.002 rad near "
+        "±π, 15x below the sensor's phase noise; a third of the bytes) or 'float32'")
     split_ratios: tuple[int, int, int] = Field((6, 2, 2), description="train:val:test, per block of their sum")
 
     @field_validator("pass_encoding")
@@ -94,6 +102,14 @@ class ExportConfig(StrictModel):
         from synth.io.passes import PASS_ENCODINGS
 
         PASS_ENCODINGS.get_method(v, key="pass_encoding")
+        return v
+
+    @field_validator("primary_split")
+    @classmethod
+    def _known_split(cls, v: str) -> str:
+        from synth.io.passes import PRIMARY_SPLITS
+
+        PRIMARY_SPLITS.get_method(v, key="primary_split")
         return v
     ndisp_multiple: int = Field(16, ge=1, le=256, description="calib.txt ndisp is rounded up to a multiple of this")
 
@@ -135,7 +151,7 @@ class GenerateConfig(StrictModel):
         out["rig"]["projector"]["response"] = {k: v for k, v in out["rig"]["projector"]["response"].items() if k != "gain"}
         for name, lens in zip(("camera.optics", "camera.optics_right"), self.camera.lenses()):
             out[name] = {"thin_lens": True, "f_number": lens.f_number, "focus_distance_m": lens.focus_distance_m} \
-                if lens.thin_lens else {"thin_lens": False}
+                if lens.renders_defocus else {"thin_lens": False}
         return out
 
 
@@ -186,17 +202,16 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
+    """The mapping in a config file (:class:`~synth.errors.InputFileError` naming the file when it
+    is missing, a folder, not UTF-8, empty or not YAML; an empty mapping ``{}`` means defaults)."""
+    from synth.io.text import read_yaml_file
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read config {str(p)!r}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    if not p.exists():
+        raise InputFileError(f"cannot read config {str(p)!r}: no such file")
+    data = read_yaml_file(p, "config YAML")
     if data is None:
-        return {}
+        raise InputFileError(f"{p}: empty config file (write `{{}}` in it for the built-in defaults)")
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: the top level must be a mapping of sections, got {type(data).__name__}")
     return data
@@ -222,10 +237,22 @@ def config_from_dict(data: Mapping[str, Any], source: str = "") -> GenerateConfi
 
 
 def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> GenerateConfig:
-    """Read, override and validate a config (``None`` = all defaults)."""
+    """Read, override and validate a config (``None`` = all defaults). An error that the file
+    alone has names the file; one that only the overrides bring names the ``--set`` values."""
     data = read_yaml(path) if path is not None else {}
-    data = apply_overrides(data, overrides)
-    return config_from_dict(data, str(path) if path is not None else "<defaults>")
+    source = str(path) if path is not None else "<defaults>"
+    if not overrides:
+        return config_from_dict(data, source)
+    merged = apply_overrides(data, overrides)
+    try:
+        return config_from_dict(merged, "")
+    except ConfigError as exc:
+        config_from_dict(data, source)  # the file's own error first, if it has one
+        text = str(exc)
+        keys = [o.split("=", 1)[0].strip() for o in overrides]
+        named = [o for o, k in zip(overrides, keys) if k and k in text] or list(overrides)
+        over = f" (over {source})" if path is not None else ""
+        raise ConfigError(f"{', '.join(f'--set {o}' for o in named)}{over}: {text}") from None
 
 
 def config_to_dict(cfg: StrictModel) -> dict[str, Any]:

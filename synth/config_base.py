@@ -54,6 +54,25 @@ def model_at(root: type[BaseModel], loc: Sequence[str | int]) -> type[BaseModel]
     return cur if isinstance(cur, type) and issubclass(cur, BaseModel) else None
 
 
+def field_paths(root: type[BaseModel], name: str, max_depth: int = 4) -> list[str]:
+    """Dotted paths of every field called ``name`` in ``root``'s nested models (shallowest
+    first), e.g. ``field_paths(GenerateConfig, "sensor") == ["camera.sensor"]``."""
+    found: list[str] = []
+    level: list[tuple[str, type[BaseModel]]] = [("", root)]
+    for _ in range(max_depth):
+        nxt: list[tuple[str, type[BaseModel]]] = []
+        for prefix, model in level:
+            for fname, f in model.model_fields.items():
+                path = f"{prefix}{fname}"
+                if fname == name:
+                    found.append(path)
+                sub = model_at(model, (fname,))
+                if sub is not None:
+                    nxt.append((path + ".", sub))
+        level = nxt
+    return found
+
+
 def validation_error_to_config_error(
     exc: ValidationError, root: type[BaseModel], source: str = "", prefix: tuple[str, ...] = (),
     moved: dict[str, str] | None = None,
@@ -72,9 +91,14 @@ def validation_error_to_config_error(
         elif err["type"] == "extra_forbidden" and loc:
             parent = model_at(root, loc[:-1])
             if parent is not None:
+                # the same name elsewhere (`sensor` -> `camera.sensor`) beats a look-alike here
+                elsewhere = [".".join(filter(None, (*prefix, q))) for q in field_paths(root, str(loc[-1]))]
                 close = difflib.get_close_matches(str(loc[-1]), list(parent.model_fields), n=1, cutoff=0.5)
                 msg = "unknown key"
-                msg += f"; did you mean {close[0]!r}?" if close else f"; valid keys are {list(parent.model_fields)}"
+                if elsewhere:
+                    msg += f"; did you mean {elsewhere[0]!r}?"
+                else:
+                    msg += f"; did you mean {close[0]!r}?" if close else f"; valid keys are {list(parent.model_fields)}"
         elif "input" in err and err["type"] != "missing" and not isinstance(err["input"], (dict, list)):
             msg += f" (got {err['input']!r})"
         lines.append(f"{path}: {msg}")

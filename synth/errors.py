@@ -1,14 +1,33 @@
-"""Exceptions raised on bad user input. The CLI maps :class:`ConfigError` to exit code 2."""
+"""Exceptions raised on purpose. The CLI (:func:`synth.cli.main`) prints each as one line,
+``synth COMMAND: error: MESSAGE``, and exits with its :attr:`SynthError.exit_code`: 2 for a user
+error (config, arguments, input files), 1 for a runtime error (a failed render, a write that the
+storage refused)."""
 
 from __future__ import annotations
 
 
 class SynthError(Exception):
-    """Base class of every error synth raises on purpose."""
+    """Base class of every error synth raises on purpose (exit code 1: a runtime failure)."""
+
+    exit_code = 1
 
 
 class ConfigError(SynthError, ValueError):
-    """A config, a scene spec or a CLI argument is invalid. The message names the key path."""
+    """A config, a scene spec or a CLI argument is invalid. The message names the key path.
+    Exit code 2."""
+
+    exit_code = 2
+
+
+class InputFileError(ConfigError):
+    """A file synth was given, or found in a dataset it was given, cannot be used: missing, a
+    folder, unreadable, not UTF-8 text, empty, truncated or malformed. The message starts with
+    the file's path. Exit code 2 (bad input)."""
+
+
+class OutputError(SynthError):
+    """An output cannot be written: permission denied, a full disk, a path that runs through a
+    file. The message names the output as the user gave it. Exit code 1 (a runtime error)."""
 
 
 class GroundTruthError(SynthError):

@@ -88,6 +88,11 @@ CORRUPTIONS = {
     "sample deleted": (lambda ds: shutil.rmtree(_s(ds, 1)), "dataset: manifest.json differs from the sample folders"),
     "recorded failure": (lambda ds: ((ds / "errors").mkdir(), (ds / "errors" / "000007.txt").write_text("x")),
                          "000007: failed during generation"),
+    "truncated PNG": (lambda ds: (_s(ds) / "raw0.png").write_bytes((_s(ds) / "raw0.png").read_bytes()[:300]),
+                      "000000: raw0.png: unreadable (InputFileError: "),
+    "meta.json not UTF-8": (lambda ds: (_s(ds) / "meta.json").write_bytes(b"\xff\xfe{}"),
+                            "000000: meta.json unreadable: "),
+    "scene.yaml truncated": (lambda ds: (_s(ds) / "scene.yaml").write_text("shapes: [\n"), "000000: scene.yaml: unreadable"),
 }
 
 

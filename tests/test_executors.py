@@ -75,14 +75,38 @@ def test_registry_and_threads():
     assert ExecutorOptions(workers=10**6).threads_per_worker == 1
 
 
-def test_work_units_do_not_depend_on_order_or_workers():
+def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
+    """The units run_generation hands to an executor carry seed = sample_seed(dataset seed,
+    index), whatever the order, the subset (a resume renders only the missing indices) or the
+    worker count: observed through an executor registered for the test that records its units
+    (and renders nothing; the rendering path is tests/test_reliability.py's kill/resume test)."""
+    from synth.config import load_config
+    from synth.dataset.executors import EXECUTORS, ExecutorOptions, SampleOutcome, run_generation
     from synth.dataset.writer import sample_seed
-    from synth.dataset.executors import WorkUnit
 
-    a = [WorkUnit(i, sample_seed(9, i)) for i in range(50)]
-    b = [WorkUnit(i, sample_seed(9, i)) for i in reversed(range(50))]
-    assert sorted(a, key=lambda u: u.index) == sorted(b, key=lambda u: u.index)
-    assert len({u.seed for u in a}) == 50
+    seen: list[list[tuple[int, int]]] = []
+
+    def recording(ctx, samples_dir, units, opts):
+        seen.append([(u.index, u.seed) for u in units])
+        for u in units:
+            yield SampleOutcome(u.index, ok=True, attempts=1, record={})
+
+    monkeypatch.setitem(EXECUTORS._items, "recording", recording)
+
+    class Ctx:
+        cfg = load_config(None, ["seed=9"])
+
+    for indices, workers in ((range(50), 1), (reversed(range(50)), 4), ([31, 7, 3], 2)):
+        report = run_generation(Ctx(), tmp_path, indices, executor="recording", options=ExecutorOptions(workers=workers),
+                                progress=False)
+        assert sorted(report.rendered) == sorted(i for i, _ in seen[-1])
+    full = dict(seen[0])
+    assert dict(seen[1]) == full and all(full[i] == s for i, s in seen[2])
+    assert [i for i, _ in seen[1]] == list(reversed(range(50)))  # handed over in the caller's order
+    assert len(set(full.values())) == 50
+    # a function of (dataset seed, index) only: another dataset seed gives other seeds
+    assert all(s == sample_seed(9, i) for i, s in full.items())
+    assert not {sample_seed(10, i) for i in range(50)} & set(full.values())
 
 
 def test_mismatched_unit_is_a_failed_outcome_not_a_crash(tmp_path):

@@ -65,11 +65,15 @@ def test_export_is_found_by_the_sceneflow_glob(fake_dataset, tmp_path, copy, ima
             sample = fake_dataset / "samples" / Path(left).parents[1].name
             assert Path(left).read_bytes() == (sample / f"{'im' if image == 'rgb' else 'ppn'}0.png").read_bytes()
             assert Path(right).read_bytes() == (sample / f"{'im' if image == 'rgb' else 'ppn'}1.png").read_bytes()
-            assert Path(disp).resolve() == (sample / "disp0.pfm").resolve() if not copy else True
             assert np.array_equal(read_pfm(disp), read_pfm(sample / "disp0.pfm"))
-            assert Path(left).is_symlink() is not copy
+            for path in (left, right, disp):  # --copy: files of their own (same bytes, checked above)
+                assert Path(path).is_symlink() is not copy, path
+                if not copy:  # relative links: the tree can be moved with its dataset
+                    assert not os.path.isabs(os.readlink(path))
             if not copy:
-                assert not os.path.isabs(os.readlink(left))  # relative: the tree can be moved with its dataset
+                assert Path(disp).resolve() == (sample / "disp0.pfm").resolve()
+            else:
+                assert Path(disp).read_bytes() == (sample / "disp0.pfm").read_bytes()
     # the monkaa / driving globs of IGEV (same root) must not pick anything up twice
     assert glob(os.path.join(str(ft), "frames_finalpass", "TRAIN", "*/left/*.png")) == []
     assert glob(os.path.join(str(ft), "frames_finalpass", "TRAIN", "*/*/*/left/*.png")) == []

@@ -44,7 +44,10 @@ SCALE = 0.05  # 96x60
 
 @pytest.fixture(scope="module")
 def ctx():
-    return GenerationContext.build(load_config(None, [f"rig.resolution_scale={SCALE}"]))
+    # auto exposure: one exposure for the sequence, metered on the white frame (binned pixels at
+    # this scale collect 400x a native pixel's light)
+    return GenerationContext.build(load_config(None, [f"rig.resolution_scale={SCALE}", "camera.sensor.auto_exposure=true",
+                                                      "camera.sensor.exposure_s=0.05"]))
 
 
 @pytest.fixture(scope="module")
@@ -56,9 +59,17 @@ def plane(ctx):
     return spec, renders
 
 
+def _metered_exposure(ctx, renders) -> float:
+    """The exposure the left camera's auto exposure fixes for the sequence (on the white frame)."""
+    from synth.studies.graycode import sequence_exposure
+
+    return sequence_exposure(camera_configs(ctx), renders.frame_passes()["white"], renders.ambient,
+                             tuple(g.depth_m for g in renders.gt))[0].sensor.exposure_s
+
+
 def _measure(ctx, renders, **gc_kw):
-    sensors, isps = camera_configs(ctx, gc_kw.pop("sensor", None))
-    return measure(renders, sensors, isps, "projector", GraycodeConfig(**gc_kw), ctx.rig, seed=0)
+    setups = camera_configs(ctx, gc_kw.pop("sensor", None))
+    return measure(renders, setups, ctx.projector_white, GraycodeConfig(**gc_kw), ctx.rig, seed=0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -179,8 +190,10 @@ def test_plane_through_noisy_sensor(ctx, plane):
     hi = _measure(ctx, renders, sensor={"ambient_level": 50.0}).metrics
     print(f"ambient x50: {hi}")
     assert m["epe_px"] < hi["epe_px"] < 0.2 and hi["coverage"] > 0.95
-    # ... and a far stronger one saturates the sensor: every evaluated pixel fails as 'specular'
-    sat = _measure(ctx, renders, sensor={"ambient_level": 200.0}).metrics
+    # ... and a far stronger one saturates the sensor at the exposure metered without it
+    # (auto exposure would adapt): every evaluated pixel fails as 'specular'
+    sat = _measure(ctx, renders, sensor={"ambient_level": 200.0, "auto_exposure": False,
+                                         "exposure_s": _metered_exposure(ctx, renders)}).metrics
     print(f"ambient x200: {sat}")
     assert sat["failure_fraction"]["specular"] > 0.99
 
@@ -228,7 +241,10 @@ def test_failure_classification_flags_a_dark_region(ctx, tmp_path):
     files are written."""
     spec = _two_albedo_wall(0.02)
     gc = GraycodeConfig()
-    result, renders = simulate_graycode(ctx, spec, gc, seed=0, sensor_overrides={"exposure_s": 0.005})
+    # half the default 10 ms of a native pixel: a binned pixel at this scale collects 1/SCALE² of
+    # a native pixel's light, so the same electrons need SCALE² the time (auto exposure off)
+    result, renders = simulate_graycode(ctx, spec, gc, seed=0,
+                                        sensor_overrides={"auto_exposure": False, "exposure_s": 0.005 * SCALE**2})
     fm = result.failure_map
     gt = renders.gt[0]
     x_world = gt.position_m[..., 0]

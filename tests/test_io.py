@@ -524,3 +524,69 @@ def test_calib_errors(tmp_path: Path) -> None:
     p.write_text("cam0=[1 0 2; 0 1 3; 0 0 1]\nwidth=640\n")
     with pytest.raises(ValueError, match="missing calib key"):
         read_calib(p)
+
+
+# --- the projector pass's per-primary split on disk (synth.io.passes) ---------------------------
+
+
+def _factorised_primaries(rng, h=24, w=32):
+    """``P_kc = E_k(x) · w_ck``: each primary's light, split into camera channels in the fixed
+    shares of a surface whose reflectance is constant across each LED line."""
+    shares = rng.dirichlet(np.ones(3), size=3)  # [k, c], rows sum to 1
+    light = rng.uniform(0.0, 1.0, (3, h, w)) * rng.uniform(0.5, 2.0, 3)[:, None, None]
+    return light[..., None] * shares[:, None, None, :], shares
+
+
+@pytest.mark.parametrize("encoding", ["float32", "half"])
+@pytest.mark.parametrize("split", ["channels", "shares"])
+def test_pass_file_round_trip_equals_what_generate_develops_from(tmp_path, encoding, split):
+    from synth.io.passes import read_pass, stored_passes, write_pass
+
+    rng = np.random.default_rng(3)
+    prim, shares = _factorised_primaries(rng)
+    prim = (prim * 3e15).astype(np.float32)
+    total = prim.astype(np.float64).sum(axis=0).astype(np.float32)
+    write_pass(tmp_path / "p.exr", total, prim, encoding, split, shares)
+    back = read_pass(tmp_path / "p.exr")
+    ref = stored_passes(total, prim, encoding, split, shares)
+    assert np.array_equal(back.total, ref.total) and np.array_equal(back.primaries, ref.primaries)
+    # the split always sums to the stored pass (float32 rounding of the sum only)
+    np.testing.assert_allclose(back.primaries.astype(np.float64).sum(axis=0), back.total, rtol=2e-6, atol=0)
+    # ... and reconstructs the primaries to the encoding's precision when the reflectance is
+    # constant across each LED line (exact for 'channels' whatever the surface)
+    tol = 1e-6 if encoding == "float32" else 2e-3
+    np.testing.assert_allclose(back.primaries, prim, rtol=tol, atol=tol * float(prim.max()))
+
+
+def test_shares_split_error_on_a_coloured_surface_is_second_order_in_the_dlp_gains():
+    """Where a surface's reflectance varies across an LED line the 'shares' split is not exact,
+    but a DLP gain vector g changes the image by Σ_k (g_k − 1) P_kc, so the image error is the
+    split's error times (g − 1): zero at g = 1, linear in the imbalance."""
+    from synth.io.passes import stored_passes
+
+    rng = np.random.default_rng(4)
+    prim, shares = _factorised_primaries(rng)
+    prim = prim * rng.uniform(0.8, 1.25, prim.shape)  # channel shares that vary per pixel
+    total = prim.sum(axis=0)
+    rec = stored_passes(total.astype(np.float32), prim.astype(np.float32), "float32", "shares", shares).primaries
+    errs = []
+    for eps in (0.0, 0.05, 0.1):
+        g = np.array([1.0 + eps, 1.0 - eps, 1.0])[:, None, None, None]
+        img, img_rec = (g * prim).sum(axis=0), (g * rec).sum(axis=0)
+        errs.append(float(np.max(np.abs(img_rec - img) / img.max())))
+    assert errs[0] < 1e-6
+    assert errs[2] == pytest.approx(2 * errs[1], rel=0.02)
+    assert 0 < errs[1] < 0.05 * 0.25  # (g - 1) times the split's error (the per-pixel share spread, ±25 %)
+
+
+def test_a_pass_file_without_its_split_layers_is_refused(tmp_path):
+    import OpenEXR
+
+    from synth.io.passes import read_pass
+
+    rgb = np.ones((4, 5), np.float32)
+    hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, "synth_pass_encoding": "float32",
+           "synth_primary_split": "shares"}
+    OpenEXR.File(hdr, {"R": rgb, "G": rgb, "B": rgb, "share_r": rgb}).write(str(tmp_path / "p.exr"))
+    with pytest.raises(ValueError, match=r"lacks its layers \['share_g'\]"):
+        read_pass(tmp_path / "p.exr")

@@ -107,10 +107,38 @@ def _tilted(spec, angle_deg):
     return spec.model_copy(update={"shapes": [spec.shapes[0].model_copy(update={"to_world": m.tolist()})]})
 
 
+def _ggx_over_lambert_patch(rig, u0: int, v0: int, half: int, normal, alpha: float = 0.05, fresnel: float = 0.91,
+                            sub: int = 8) -> float:
+    """Closed form of the metal / white-diffuse radiance ratio on the plane through (B/2, 0, 1 m)
+    with unit ``normal``, averaged over the (2·half+1)² pixel patch at (u0, v0) of the left camera
+    (box filter: ``sub``² points per pixel). Both materials see the same incident light, so per
+    point the ratio is the BRDF ratio f_GGX / (ρ/π), with f_GGX = F·D(h)·G / (4 cosθ_i cosθ_o),
+    D(h) = α² / (π cos⁴θ_h (α² + tan²θ_h)²), Smith's G ≈ 1 (above 0.999 for α = 0.05 at these
+    angles) and F the aluminium reflectance, ≈ 0.91 in the visible (taken constant)."""
+    cam, n = rig.left, np.asarray(normal, dtype=np.float64)
+    centre = np.array([0.5 * rig.baseline_m, 0.0, 1.0])
+    s = (np.arange(sub) + 0.5) / sub - 0.5
+    offsets = (np.arange(-half, half + 1)[:, None] + s).ravel()
+    du, dv = np.meshgrid(offsets, offsets)
+    ray = np.stack([(u0 + du.ravel() - cam.cx_px) / cam.fx_px, (v0 + dv.ravel() - cam.cy_px) / cam.fy_px,
+                    np.ones(du.size)], -1)
+    p = ray * ((centre @ n) / (ray @ n))[:, None]  # the camera sits at the origin
+    wi = np.asarray(rig.projector.centre_m) - p
+    wi /= np.linalg.norm(wi, axis=-1, keepdims=True)
+    wo = -p / np.linalg.norm(p, axis=-1, keepdims=True)
+    h = wi + wo
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    c = h @ n
+    d = alpha**2 / (math.pi * c**4 * (alpha**2 + (1 - c**2) / c**2) ** 2)
+    f = fresnel * d / (4 * (wi @ n) * (wo @ n))
+    return float(np.mean(f / (RHO / math.pi)))
+
+
 def test_rough_conductor_highlight_and_off_specular(rig, spectral_inputs):
     """Aluminium (measured IOR, GGX α = 0.05) vs white Lambertian: fronto-parallel, the camera
-    sees the projector's mirror image near the centre (much brighter than diffuse); tilted 40°,
-    the mirror direction misses the rig and the metal is far darker than the diffuse plane."""
+    sees the projector's mirror image near the centre, as bright as the GGX closed form says
+    (~86x diffuse); tilted 40°, the mirror direction misses the rig and the metal is far darker
+    than the diffuse plane."""
     white = np.ones((PROJ_H, PROJ_W, 3), np.float32)
     metal = MaterialSpec(kind="roughconductor", reflectance=SpectrumSpec.flat(1.0), alpha=0.05, conductor="Al")
     out = {}
@@ -126,9 +154,15 @@ def test_rough_conductor_highlight_and_off_specular(rig, spectral_inputs):
     peak = _patch(out["front", "metal"], u, v).sum(axis=1).mean() / _patch(out["front", "diffuse"], u, v).sum(axis=1).mean()
     h, w = out["tilted", "metal"].shape[:2]
     off = _patch(out["tilted", "metal"], w // 2, h // 2, 6).sum(axis=1).mean() / _patch(out["tilted", "diffuse"], w // 2, h // 2, 6).sum(axis=1).mean()
-    print(f"roughconductor/diffuse: at the highlight {peak:.2f}, tilted 40 deg (centre patch) {off:.4f}")
-    assert peak > 5.0
-    assert off < 0.05
+    t = math.radians(40.0)
+    expected = _ggx_over_lambert_patch(rig, u, v, 2, (0.0, 0.0, -1.0))
+    expected_off = _ggx_over_lambert_patch(rig, w // 2, h // 2, 6, (-math.sin(t), 0.0, -math.cos(t)))
+    print(f"roughconductor/diffuse: at the highlight {peak:.2f} (closed form {expected:.2f}), "
+          f"tilted 40 deg (centre patch) {off:.4f} (closed form {expected_off:.4f})")
+    # measured 86.5 against the closed form's 85.6, and 0.0066 against 0.0065 tilted (there
+    # θ_h ≈ 40°, where GGX's D is 4e-5 of its peak); F_Al varies by a few % with λ and angle
+    assert peak == pytest.approx(expected, rel=0.05)
+    assert off == pytest.approx(expected_off, rel=0.1)
 
 
 def test_saved_sampled_scene_rerenders_identically(tmp_path, rig, spectral_inputs):

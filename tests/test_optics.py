@@ -114,13 +114,13 @@ def defocus_renders(spectral_inputs):
     from synth.rig.pattern import PatternConfig, make_pattern
     from synth.scene.analytic import plane_scene
 
-    rig = rig_at(DEFOCUS_SCALE)
     pattern = make_pattern(PatternConfig(**FRINGE))
     rcfg = RenderConfig(projector_spp=64, ambient_spp=4, projector_max_depth=2, projector_spectral="primary")
+    rig = build_rig(RigConfig(resolution_scale=DEFOCUS_SCALE, projector={"optics": {"model": "pinhole"}}), 1280, 720)
     out = {}
     for z in (0.5, 1.0):
         spec = plane_scene(z, ambient_radiance_w_m2_sr_nm=0.0)
-        lens = CameraOpticsConfig(model="thinlens", f_number=DEFOCUS_N, focus_distance_m=1.0)
+        lens = CameraOpticsConfig(model="thinlens", f_number=DEFOCUS_N, focus_distance_m=1.0, defocus="render")
         out["pin", z] = render_sample(spec, rig, pattern.rgb, spectral_inputs, rcfg, 1, passes=("projector",)).projector[0]
         out["thin", z] = render_sample(spec, rig, pattern.rgb, spectral_inputs, rcfg, 1, passes=("projector",),
                                        lenses=(lens, lens)).projector[0]
@@ -149,6 +149,21 @@ def test_defocus_modulation_follows_the_circle_of_confusion(defocus_renders):
     assert m_pred / m_pin < 0.8  # the effect is large enough for the test to mean something
     # measured: prediction 0.754, thin-lens render 0.770, 2 J1(x)/x 0.760; the issue asks 10 %
     assert m_thin / m_pin == pytest.approx(m_pred / m_pin, rel=0.10)
+
+
+@pytest.mark.render
+def test_defocus_from_depth_matches_the_thin_lens_render_on_a_plane(defocus_renders):
+    """``defocus: depth`` (the camera stage spreads each pixel over its circle of confusion from
+    the GT depth) against Mitsuba's thin lens on the fronto-parallel plane, where the depth
+    method has no occlusion to get wrong."""
+    rig, r = defocus_renders
+    lens = CameraOpticsConfig(model="thinlens", f_number=DEFOCUS_N, focus_distance_m=1.0, defocus="depth")
+    depth = np.full(r["pin", 0.5].shape[:2], 0.5, np.float32)
+    post = opt.defocus_by_depth(r["pin", 0.5], depth, rig.left, lens)
+    m_pin, m_thin, m_post = _mean_modulation(r["pin", 0.5]), _mean_modulation(r["thin", 0.5]), _mean_modulation(post)
+    # measured: thin-lens render 0.770, depth method 0.753 (its discs are integrated over whole pixels)
+    assert m_post / m_pin == pytest.approx(m_thin / m_pin, rel=0.05)
+    assert float(post.mean()) == pytest.approx(float(r["pin", 0.5].mean()), rel=1e-4)  # light is conserved
 
 
 @pytest.mark.render
@@ -481,7 +496,8 @@ def test_meta_records_the_optics_and_the_rectification_residual(optics_samples):
     assert m["rectification_vertical_disparity_px"]["rms_px"] == pytest.approx(predicted, rel=0.05)
     exact = json.loads((optics_samples["thinlens"] / "meta.json").read_text())
     assert exact["rectification_vertical_disparity_px"]["max_abs_px"] < 1e-3
-    assert exact["cameras"][0]["optics"]["thin_lens_render"] is True
+    assert exact["cameras"][0]["optics"]["defocus"] == "depth"  # the thin lens's default: blur from the GT depth
+    assert exact["cameras"][0]["optics"]["thin_lens_render"] is False
     assert exact["cameras"][0]["optics"]["corner_relative_illumination"] < 0.7
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -11,7 +10,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from synth.commands import ppn as ppn_cmd
+from synth.cli import main
 from synth.errors import ConfigError
 from synth.camera.isp import linear_to_u8
 from synth.camera.ppn import (
@@ -169,13 +168,6 @@ def test_config_and_input_errors():
 # ------------------------------------------------------------------------------------------
 
 
-def _parse(argv):
-    parser = argparse.ArgumentParser(prog="synth")
-    sub = parser.add_subparsers(dest="command")
-    ppn_cmd.add_parser(sub)
-    return parser.parse_args(argv)
-
-
 def _write_pair(tmp_path):
     phi = np.linspace(-np.pi, np.pi, 64 * 48, endpoint=False).reshape(48, 64)
     lin = three_step(phi, 0.45, 0.35).astype(np.float32)
@@ -191,9 +183,8 @@ def _write_pair(tmp_path):
 def test_cli_writes_png_exr_and_sidecar(tmp_path):
     (left, right), phi = _write_pair(tmp_path)
     out = tmp_path / "out"
-    args = _parse(["ppn", str(left), str(right), "--out", str(out), "--decoder", "standard",
-                   "--inverse-tone", "srgb", "--min-modulation", "0.02"])
-    assert args.func(args) == 0
+    assert main(["ppn", str(left), str(right), "--out", str(out), "--decoder", "standard",
+                   "--inverse-tone", "srgb", "--min-modulation", "0.02"]) == 0
     for name in ("ppn0.png", "ppn1.png", "ppn0.exr", "ppn1.exr", "ppn.json"):
         assert (out / name).is_file(), name
     png = cv2.imread(str(out / "ppn0.png"), cv2.IMREAD_UNCHANGED)
@@ -210,13 +201,10 @@ def test_cli_writes_png_exr_and_sidecar(tmp_path):
 
 def test_cli_bad_arguments_return_2(tmp_path, capsys):
     (left, right), _ = _write_pair(tmp_path)
-    args = _parse(["ppn", str(left), str(right), "--out", str(tmp_path / "o"), "--decoder", "x"])
-    assert args.func(args) == 2
+    assert main(["ppn", str(left), str(right), "--out", str(tmp_path / "o"), "--decoder", "x"]) == 2
     assert "decoder" in capsys.readouterr().err
-    args = _parse(["ppn", str(left), str(tmp_path / "missing.png"), "--out", str(tmp_path / "o")])
-    assert args.func(args) == 2
+    assert main(["ppn", str(left), str(tmp_path / "missing.png"), "--out", str(tmp_path / "o")]) == 2
     assert "missing.png" in capsys.readouterr().err
     grey = tmp_path / "grey.png"
     cv2.imwrite(str(grey), np.zeros((4, 4), np.uint8))
-    args = _parse(["ppn", str(grey), str(grey), "--out", str(tmp_path / "o")])
-    assert args.func(args) == 2
+    assert main(["ppn", str(grey), str(grey), "--out", str(tmp_path / "o")]) == 2

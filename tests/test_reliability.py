@@ -1,7 +1,8 @@
-"""Reliability of ``synth generate``: a failing sample, kill -9 at random points, disk full and
+"""Reliability of ``synth generate``: a failing sample, kill -9 during sample writes, disk full and
 permission errors, hostile inputs (YAML, paths, meshes, sizes).
 
-Renders are tiny (96 x 60, 4 spp). The kill test runs the real CLI in subprocesses."""
+Renders are tiny (96 x 60, 4 spp). The kill test runs the real CLI in subprocesses and kills it
+while the writer's test hook holds samples before their rename."""
 
 from __future__ import annotations
 
@@ -9,15 +10,10 @@ import errno
 import hashlib
 import json
 import os
-import random
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from synthtest import kill_group, paused_generate, wait_paused
 from synthtest import run_synth as synth
 from synthtest import tiny_config as write_tiny_config
 
@@ -46,19 +42,9 @@ def tiny_config(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def reference(tiny_config, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ref") / "ds"
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "synth.cli", "generate", "--config", str(tiny_config), "--num",
-                             str(N_REF), "--out", str(out), "--workers", "1", "--no-progress"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
-    while proc.poll() is None and not (out / "samples" / "000000" / "meta.json").exists():
-        time.sleep(0.02)
-    FIRST_SAMPLE_SECONDS.append(time.perf_counter() - t0)  # start-up + one sample, on this machine now
-    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    synth("generate", "--config", str(tiny_config), "--num", str(N_REF), "--out", str(out), "--workers", "1",
+          "--no-progress")
     return out
-
-
-FIRST_SAMPLE_SECONDS: list[float] = []
 
 
 def assert_no_half_samples(out: Path) -> None:
@@ -91,44 +77,75 @@ def test_failed_sample_is_recorded_and_resume_completes_it(reference, tiny_confi
 
 
 # ---------------------------------------------------------------------------------------------
-# kill -9 at random points, then resume: 20 kills over one run of 6 samples
+# kill -9 during a sample write (the test hook holds the write before its rename), then resume
 # ---------------------------------------------------------------------------------------------
 
 
+def assert_complete_tmp(tmp: Path, reference_sample: Path) -> None:
+    """A paused write: the ``.tmp-`` folder exists and holds every file of a sample."""
+    assert tmp.parent.name == "samples" and tmp.name.startswith(".tmp-"), tmp
+    assert tmp.is_dir(), f"the paused write's folder {tmp} does not exist"
+    assert sorted(p.name for p in tmp.iterdir()) == sorted(p.name for p in reference_sample.iterdir())
+
+
 @pytest.mark.render
-def test_kill9_twenty_times_then_resume_is_byte_identical(reference, tiny_config, tmp_path):
+def test_kill9_during_writes_then_resume_is_byte_identical(reference, tiny_config, tmp_path):
+    """Kill -9 while samples are being written, twice: at the first sample of a fresh run (one
+    worker), and at two later samples at once (two pool workers, after samples 0-1 completed).
+    Each time the hook proves the kill hit a write: the samples' files are all in their
+    ``.tmp-`` folders, not yet renamed. After each kill no half sample is visible; ``--resume``
+    then gives the uninterrupted dataset byte for byte."""
     out = tmp_path / "killed"
-    base = [sys.executable, "-m", "synth.cli", "generate", "--config", str(tiny_config), "--num", str(N_REF),
-            "--out", str(out), "--workers", "1", "--no-progress"]
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    rng = random.Random(20240611)
-    t_start = time.time()
-    killed, complete_seen, tmp_seen = 0, [], 0
-    for trial in range(20):
-        cmd = base + (["--resume"] if trial else [])
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-        # kill anywhere from start-up (imports, pattern) into the rendering of the next samples,
-        # scaled by the time to the first sample of the uninterrupted run (a loaded machine is slower)
-        time.sleep(rng.uniform(0.3, 1.4) * FIRST_SAMPLE_SECONDS[0])
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGKILL)
-            killed += 1
-        proc.wait()
-        if (out / "samples").is_dir():
-            assert_no_half_samples(out)
-            complete_seen.append(sum((p / "meta.json").is_file() for p in (out / "samples").iterdir()))
-            tmp_seen += any(p.name.startswith(".tmp-") for p in (out / "samples").iterdir())
-        assert time.time() - t_start < 150, "kill loop over budget"
-    assert killed >= 8, f"only {killed} of 20 runs were still going when killed"
-    print(f"{killed} kills, {tmp_seen} left a .tmp- folder, complete samples after each: {complete_seen}")
-    assert complete_seen and complete_seen[-1] >= 1, complete_seen
-    r = subprocess.run(base + ["--resume"], capture_output=True, text=True, env=env, check=False)
-    assert r.returncode == 0, r.stderr
+    common = ["--config", str(tiny_config), "--out", str(out), "--no-progress"]
+    ref0 = reference / "samples" / "000000"
+
+    # 1. fresh run, one worker: killed while sample 000000 is in its .tmp- folder
+    with paused_generate([*common, "--num", str(N_REF), "--workers", "1"], tmp_path / "pause1") as proc:
+        paused = wait_paused(proc, tmp_path / "pause1", 1)
+        assert list(paused) == ["000000"]
+        assert_complete_tmp(paused["000000"], ref0)
+        assert not (out / "samples" / "000000").exists()
+        kill_group(proc)
     assert_no_half_samples(out)
+    assert paused["000000"].is_dir(), "the killed write leaves its .tmp- folder, never a visible sample"
+    assert not [p for p in (out / "samples").iterdir() if not p.name.startswith(".tmp-")]
+    r = synth("generate", *common, "--num", str(N_REF), "--workers", "1", check=False)
+    assert r.returncode == 1 and "--resume" in r.stderr, "re-running into a dataset without --resume must be refused"
+
+    # 2. resume two samples without the hook (cleans the leftover), then two workers: killed
+    #    while both hold a later sample in their .tmp- folders
+    synth("generate", *common, "--num", "2", "--workers", "1", "--resume")
+    assert not paused["000000"].exists()
+    with paused_generate([*common, "--num", str(N_REF), "--workers", "2", "--resume"], tmp_path / "pause2") as proc:
+        paused = wait_paused(proc, tmp_path / "pause2", 2)
+        assert set(paused) <= {f"{i:06d}" for i in range(2, N_REF)}, paused
+        assert len({tmp.name.rsplit("-", 1)[1] for tmp in paused.values()}) == 2, "two worker processes"
+        for name, tmp in paused.items():
+            assert_complete_tmp(tmp, ref0)
+            assert not (out / "samples" / name).exists()
+        kill_group(proc)
+    assert_no_half_samples(out)
+    assert all(tmp.is_dir() for tmp in paused.values())
+    assert sorted(p.name for p in (out / "samples").iterdir() if not p.name.startswith(".tmp-")) == ["000000", "000001"]
+
+    # 3. resume to the end
+    r = synth("generate", *common, "--num", str(N_REF), "--workers", "1", "--resume")
+    assert "done: 6 samples" in r.stdout, r.stdout
     assert not [p for p in (out / "samples").iterdir() if p.name.startswith(".tmp-")]
     assert tree_digest(out) == tree_digest(reference)
     assert json.loads((out / "manifest.json").read_text())["num_samples"] == N_REF
     assert main(["check", str(out)]) == 0
+
+
+def test_pause_hook_is_inert_without_its_variable(monkeypatch, tmp_path):
+    from synth.dataset.writer import pause_before_rename_hook
+
+    monkeypatch.delenv("SYNTH_TEST_PAUSE_BEFORE_RENAME", raising=False)
+    pause_before_rename_hook(3, tmp_path / ".tmp-000003-1")  # returns at once
+    monkeypatch.setenv("SYNTH_TEST_PAUSE_BEFORE_RENAME", str(tmp_path))
+    (tmp_path / "release").touch()
+    pause_before_rename_hook(3, tmp_path / ".tmp-000003-1")
+    assert (tmp_path / f"paused-000003-{os.getpid()}").read_text() == str(tmp_path / ".tmp-000003-1")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -320,4 +337,3 @@ def test_injected_failure_hook_is_inert_without_its_variable(monkeypatch):
     injected_failure_hook(1)
     with pytest.raises(InjectedFailure):
         injected_failure_hook(11)
-    assert np.isfinite(0.0)

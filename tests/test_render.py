@@ -265,7 +265,11 @@ def test_projector_spectral_methods_on_coloured_plane(rig, spectral_inputs, patc
     Monte Carlo noise; ``factorised`` (three renders, ρ taken constant across each
     LED line), whose error is second order in the line width but large on saturated colours:
     measured up to 4.7 % (B channel of "yellow green", whose reflectance falls steeply across
-    the green LED line), while ``exact`` stays within its Monte Carlo noise (≤ 5e-4 at 64 spp)."""
+    the green LED line), while ``exact`` stays within its Monte Carlo noise (≤ 5e-4 at 64 spp).
+    These use the multi-jittered sampler (unbiased). The default grid sampler puts the wavelength
+    samples at fixed strata too, a deterministic quadrature of the spectrum: its colour error on
+    these saturated patches is below 1 % with ``primary`` at 16 spp (measured up to 0.57 %,
+    yellow green R; 0.13 % at 64 spp)."""
     from synth.scene.spec import MaterialSpec, SpectrumSpec
     from synth.rig.spectra import colorchecker_reflectance
 
@@ -288,13 +292,19 @@ def test_projector_spectral_methods_on_coloured_plane(rig, spectral_inputs, patc
         band = e_k[:, None] * _photon_weight(spectral_inputs) / math.pi
         expected += np.trapezoid(rho[:, None] * np.stack([np.interp(fine, wl, band[:, c]) for c in range(3)], -1), fine, axis=0)
     errs = {}
-    for method in ("exact", "primary", "factorised"):
-        cfg = RenderConfig(projector_spectral=method, projector_spp=64)
+    for method in ("exact", "primary", "factorised", "joint"):
+        cfg = RenderConfig(projector_spectral=method, projector_spp=64, projector_sampler="multijitter")
         r = render_sample(spec, rig, white, spectral_inputs, cfg, seed=1, passes=("projector",))
         errs[method] = np.abs(_centre_patch(r.projector[0]).astype(np.float64).mean(axis=0) / expected - 1)
-    print(f"{patch}: relative error exact {errs['exact']}, primary {errs['primary']}, factorised {errs['factorised']}")
+    r = render_sample(spec, rig, white, spectral_inputs, RenderConfig(), seed=1, passes=("projector",))
+    errs["default"] = np.abs(r.projector[0][20:40, 30:60].astype(np.float64) / expected - 1).max(axis=(0, 1))
+    assert np.all(errs["default"] < 1e-2)  # every pixel of the patch: a bias, not noise
+    print(f"{patch}: relative error exact {errs['exact']}, primary {errs['primary']}, factorised {errs['factorised']}, "
+          f"joint {errs['joint']}, default (grid, primary, 16 spp) per pixel {errs['default']}")
     assert np.all(errs["exact"] < 1e-3)
     assert np.all(errs["primary"] < 1e-3)
+    # one render for all primaries: each primary's light outside its own wavelengths (<= 0.2 %) is dropped
+    assert np.all(errs["joint"] < 3e-3)
     assert np.all(errs["factorised"] < 6e-2)
     assert errs["factorised"].max() > 3 * max(errs["exact"].max(), errs["primary"].max())
 
@@ -486,5 +496,98 @@ def test_ldsampler_spp_must_be_a_power_of_four():
 
     for bad in (1, 2, 8, 12):
         with pytest.raises(ValidationError, match="power of four"):
-            RenderConfig(projector_spp=bad, sampler="ldsampler")
-    RenderConfig(projector_spp=1, ambient_spp=1, sampler="independent")
+            RenderConfig(projector_spp=bad, sampler="ldsampler", projector_sampler=None)
+    RenderConfig(projector_spp=1, ambient_spp=1, sampler="independent", projector_sampler=None)
+
+
+def test_square_samplers_refuse_counts_mitsuba_would_round():
+    """multijitter, stratified and the grid take square counts (Mitsuba's multijitter would turn
+    32 into 35 silently); the grid also refuses odd roots (measured: far off a converged
+    reference)."""
+    from pydantic import ValidationError
+
+    for kw, bad in (({"sampler": "multijitter"}, "ambient_spp"), ({"projector_sampler": "grid"}, "projector_spp"),
+                    ({"projector_sampler": "multijitter"}, "projector_spp")):
+        with pytest.raises(ValidationError, match=f"{bad}=32: .* square number"):
+            RenderConfig(**kw, **{bad: 32})
+    for odd in (1, 9, 25):
+        with pytest.raises(ValidationError, match=f"projector_spp={odd}: the grid sampler needs an even square"):
+            RenderConfig(projector_spp=odd)
+    for ok in (4, 16, 36, 64):
+        RenderConfig(projector_spp=ok)
+
+
+# ---------------------------------------------------------------------------------------------
+# the pixel footprint: grid sampler + box pre-filter (the default) against the closed form
+# ---------------------------------------------------------------------------------------------
+
+
+def _box_average(img: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> np.ndarray:
+    """Exact mean of a pixel-constant image [H, W, C] (pixel j covers [j - 1/2, j + 1/2]) over the
+    box [x0, x1] x [y0, y1] (pixel coordinates)."""
+    def weights(a: float, b: float, n: int) -> tuple[int, np.ndarray]:
+        j0, j1 = int(np.floor(a + 0.5)), int(np.floor(b + 0.5))
+        j = np.arange(j0, j1 + 1)
+        w = np.clip(np.minimum(j + 0.5, b) - np.maximum(j - 0.5, a), 0.0, None)
+        return j0, w
+
+    jx, wx = weights(x0, x1, img.shape[1])
+    jy, wy = weights(y0, y1, img.shape[0])
+    block = img[jy:jy + len(wy), jx:jx + len(wx)].astype(np.float64)
+    return np.einsum("y,x,yxc->c", wy, wx, block) / (wx.sum() * wy.sum())
+
+
+def test_grid_and_box_filter_integrate_the_pixel_footprint_exactly(rig, spectral_inputs):
+    """A fronto-parallel plane at 1 m under the speckle pattern; a camera pixel covers 15x15
+    projector px here, so it integrates many speckle cells, and a stratum of a 16 x 16 grid
+    0.94 projector px (the box pre-filter is exact up to one projector pixel). With the
+    spectrally exact split (no wavelength noise), the grid + box render at 16 x 16 equals the
+    one at 32 x 32 to 1e-4 of the white level (measured 1.6e-5): the strata integrate the
+    footprint exactly, not as a quadrature. The point lookup on the same grid is off by percent
+    (measured 1.3 % RMS). Closed form per pixel: Σ_k W_kc · (mean of the primary-k pattern over
+    the pixel's footprint in the projector image), W_kc the pixel under a white pattern: matched
+    to 1e-4 (measured 3.5e-6 RMS; the footprint shifted by half a projector px: 1.1e-2). (With
+    the one-render 'joint' split the same comparison gives 2e-3: which wavelength meets which
+    sub-pixel position then matters.)"""
+    pattern = make_pattern(PatternConfig(width_px=PROJ_W, height_px=PROJ_H))
+    spec = plane_scene(1.0)
+    white = np.ones((PROJ_H, PROJ_W, 3), np.float32)
+
+    def cfg(spp: int, filt: str) -> RenderConfig:
+        return RenderConfig(projector_spp=spp, projector_sampler="grid", projector_filter=filt, projector_spectral="exact")
+
+    w_ref = render_sample(spec, rig, white, spectral_inputs, cfg(256, "box"), seed=1, passes=("projector",))
+    got = {name: render_sample(spec, rig, pattern.rgb, spectral_inputs, c, seed=2, passes=("projector",)).projector[0]
+           .astype(np.float64) for name, c in (("box16", cfg(256, "box")), ("box32", cfg(1024, "box")),
+                                               ("point16", cfg(256, "nearest")))}
+    cam, gt = rig.left, w_ref.gt[0]
+    W = w_ref.projector_primaries[0].astype(np.float64)  # [k, H, W, c]
+    level = float(W.sum(axis=0)[gt.lit].max())
+    lit = gt.lit
+    box_conv = np.abs(got["box16"] - got["box32"]).max(axis=-1)[lit] / level
+    point_conv = np.abs(got["point16"] - got["box32"]).max(axis=-1)[lit] / level
+    print(f"16x16 vs 32x32 grid: box max {box_conv.max():.1e}, point lookup RMS {np.sqrt(np.mean(point_conv ** 2)):.1e}")
+    assert box_conv.max() < 1e-4
+    assert np.sqrt(np.mean(point_conv ** 2)) > 5e-3
+
+    def proj_xy(u: float, v: float) -> np.ndarray:
+        p = np.array([cam.centre_m[0] + (u - cam.cx_px) / cam.fx_px, cam.centre_m[1] + (v - cam.cy_px) / cam.fy_px, 1.0])
+        return rig.projector.project(p[None])[0]
+
+    errs = {0.0: [], 0.5: []}
+    for v in range(cam.height_px):
+        for u in range(cam.width_px):
+            (x0, y0), (x1, y1) = proj_xy(u - 0.5, v - 0.5), proj_xy(u + 0.5, v + 0.5)
+            x0, x1 = sorted((x0, x1))
+            y0, y1 = sorted((y0, y1))
+            if not lit[v, u] or x0 < 1 or y0 < 1 or x1 > PROJ_W - 2 or y1 > PROJ_H - 2:
+                continue
+            for shift in errs:
+                avg = _box_average(pattern.rgb, x0 + shift, x1 + shift, y0 + shift, y1 + shift)  # [k]
+                expected = np.einsum("k,kc->c", avg, W[:, v, u, :])
+                errs[shift].append(np.max(np.abs(got["box16"][v, u] - expected)) / level)
+    rms = {k: float(np.sqrt(np.mean(np.square(e)))) for k, e in errs.items()}
+    print(f"{len(errs[0.0])} px: closed form RMS {rms[0.0]:.1e} (footprint shifted by half a projector px: {rms[0.5]:.1e})")
+    assert len(errs[0.0]) > 3000
+    assert rms[0.0] < 1e-4
+    assert rms[0.5] > 100 * rms[0.0]

@@ -260,7 +260,7 @@ def test_bad_value_and_file_errors(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         load_scene(tmp_path / "nope.yaml")
     (tmp_path / "broken.yaml").write_text("shapes: [\n")
-    with pytest.raises(ConfigError, match="invalid YAML"):
+    with pytest.raises(ConfigError, match="broken.yaml: not valid YAML"):
         load_scene(tmp_path / "broken.yaml")
     (tmp_path / "list.yaml").write_text("- 1\n")
     with pytest.raises(ConfigError, match="mapping"):

@@ -21,12 +21,15 @@ from synth.camera.sensor import (
     bayer_mosaic,
     crosstalk_matrix,
     electrons_to_dn,
-    etendue_m2_sr,
+    pixel_etendue_m2_sr,
     exposure_for_fraction,
     fixed_pattern_maps,
     passes_to_electrons,
     simulate_raw,
 )
+
+#: A native 5.86 µm pixel behind an f/4 lens of transmittance 0.9 (the default lens's light collection).
+ETENDUE = pixel_etendue_m2_sr(5.86, 4.0, 0.9)
 
 SHIFTS = np.array([2 * np.pi / 3, 0.0, -2 * np.pi / 3])  # (R, G, B): cos(φ + shift)
 
@@ -53,11 +56,11 @@ def _photon_transfer(cfg: SensorConfig, shape=(256, 256), n_levels: int = 9):
     mu, var = [], []
     rng = np.random.default_rng(1234)
     for f in fractions:
-        t = max(f, 1e-9) * cfg.saturation_e / (radiance * etendue_m2_sr(cfg))
+        t = max(f, 1e-9) * cfg.saturation_e / (radiance * ETENDUE)
         c = cfg.model_copy(update={"exposure_s": t})
         proj = np.full((*shape, 3), radiance if f > 0 else 0.0, dtype=np.float32)
-        ya, _ = simulate_raw(proj, None, c, rng)
-        yb, _ = simulate_raw(proj, None, c, rng)
+        ya, _ = simulate_raw(proj, None, c, rng, ETENDUE)
+        yb, _ = simulate_raw(proj, None, c, rng, ETENDUE)
         ya, yb = ya.astype(np.float64), yb.astype(np.float64)
         mu.append(0.5 * (ya.mean() + yb.mean()))
         var.append(0.5 * np.var(ya - yb))  # fixed patterns (PRNU, DSNU) cancel
@@ -69,6 +72,7 @@ def _photon_transfer(cfg: SensorConfig, shape=(256, 256), n_levels: int = 9):
     [
         {},  # IMX249-like defaults
         {"gain_dn_per_e": 0.5, "dark_noise_e": 3.0, "saturation_e": 8000.0, "bit_depth": 12},
+        {"shot_noise": "gaussian"},  # N(μ, μ): the same photon transfer as Poisson
     ],
 )
 def test_photon_transfer_recovers_gain_and_dark_noise(overrides):
@@ -112,17 +116,18 @@ def test_passes_to_electrons_units():
     cfg = SensorConfig(projector_gain=2.0, ambient_level=0.5, exposure_s=0.01)
     p = np.full((2, 2, 3), 1e17, np.float32)
     a = np.full((2, 2, 3), 4e16, np.float32)
-    e = passes_to_electrons(p, a, cfg)
-    expected = (2.0 * 1e17 + 0.5 * 4e16) * etendue_m2_sr(cfg) * 0.01
+    e = passes_to_electrons(p, a, cfg, ETENDUE)
+    expected = (2.0 * 1e17 + 0.5 * 4e16) * ETENDUE * 0.01
     assert e.dtype == np.float32
     np.testing.assert_allclose(e, expected, rtol=1e-6)
     # Thin-lens etendue: A_pix π / (4 N²) τ.
-    assert etendue_m2_sr(cfg) == pytest.approx((5.86e-6) ** 2 * math.pi / 64 * 0.9)
-    # The default exposure puts a white plane at 1 m under the default projector (G channel
-    # ≈ 7.0e17 photons/s/m²/sr by the closed form of tests/test_render.py) at 25-45 % of full well.
-    frac = 7.0e17 * etendue_m2_sr(SensorConfig()) * SensorConfig().exposure_s / 32400
+    assert ETENDUE == pytest.approx((5.86e-6) ** 2 * math.pi / 64 * 0.9)
+    # 10 ms (the sensor docstring's reference exposure) puts a white plane at 1 m under the
+    # default projector (G channel ≈ 7.0e17 photons/s/m²/sr by the closed form of
+    # tests/test_render.py) at 25-45 % of the full well of a native pixel at f/4.
+    frac = 7.0e17 * ETENDUE * 0.01 / 32400
     assert 0.25 < frac < 0.45
-    assert exposure_for_fraction(2.5e17, cfg, 0.6) * 2.5e17 * etendue_m2_sr(cfg) == (
+    assert exposure_for_fraction(2.5e17, cfg, ETENDUE, 0.6) * 2.5e17 * ETENDUE == (
         pytest.approx(0.6 * cfg.saturation_e)
     )
 
@@ -132,11 +137,11 @@ def test_passes_reject_nan_and_bad_shape():
     bad = np.zeros((2, 2, 3), np.float32)
     bad[0, 0, 1] = np.nan
     with pytest.raises(ConfigError, match="NaN"):
-        passes_to_electrons(bad, None, cfg)
+        passes_to_electrons(bad, None, cfg, ETENDUE)
     with pytest.raises(ConfigError, match="shape"):
-        passes_to_electrons(np.zeros((2, 2), np.float32), None, cfg)
+        passes_to_electrons(np.zeros((2, 2), np.float32), None, cfg, ETENDUE)
     with pytest.raises(ConfigError):
-        passes_to_electrons(None, None, cfg)
+        passes_to_electrons(None, None, cfg, ETENDUE)
 
 
 # ------------------------------------------------------------------------------------------
@@ -176,8 +181,8 @@ def test_symmetric_crosstalk_rows_sum_to_one_and_phase_unbiased():
     assert np.max(np.abs(err)) <= 1e-6
     # The float32 production path (passes -> electrons -> crosstalk -> ppn) stays within 1e-6.
     proj = (2e17 * e).astype(np.float32)
-    plain = ppn(passes_to_electrons(proj, None, SensorConfig()), PpnConfig(min_modulation=0))
-    mixed32 = apply_crosstalk(passes_to_electrons(proj, None, cfg), cfg)
+    plain = ppn(passes_to_electrons(proj, None, SensorConfig(), ETENDUE), PpnConfig(min_modulation=0))
+    mixed32 = apply_crosstalk(passes_to_electrons(proj, None, cfg, ETENDUE), cfg)
     assert mixed32.dtype == np.float32
     err32 = circ_diff(ppn(mixed32, PpnConfig(min_modulation=0)).phase_rad, plain.phase_rad)
     assert np.max(np.abs(err32)) <= 1e-6
@@ -315,9 +320,9 @@ def test_same_seed_same_raw_and_different_seed_differs():
     cfg = SensorConfig(serial="cam-left")
     proj = np.full((32, 40, 3), 2e17, np.float32)
     amb = np.full((32, 40, 3), 1e16, np.float32)
-    r1, _ = simulate_raw(proj, amb, cfg, np.random.default_rng(42))
-    r2, _ = simulate_raw(proj, amb, cfg, np.random.default_rng(42))
-    r3, _ = simulate_raw(proj, amb, cfg, np.random.default_rng(43))
+    r1, _ = simulate_raw(proj, amb, cfg, np.random.default_rng(42), ETENDUE)
+    r2, _ = simulate_raw(proj, amb, cfg, np.random.default_rng(42), ETENDUE)
+    r3, _ = simulate_raw(proj, amb, cfg, np.random.default_rng(43), ETENDUE)
     np.testing.assert_array_equal(r1, r2)
     assert not np.array_equal(r1, r3)
 
@@ -329,8 +334,21 @@ def test_fixed_patterns_follow_the_serial():
     np.testing.assert_array_equal(g1, g2)
     np.testing.assert_array_equal(o1, o2)
     assert not np.array_equal(g1, g3) and not np.array_equal(o1, o3)
-    assert np.std(g1 - 1) == pytest.approx(0.01, rel=0.3)
-    assert np.std(o1) == pytest.approx(2.0, rel=0.3)
+    # The maps are 1 + (prnu_pct/100)·n1 and dsnu_e·n2 with n1, n2 independent standard normal
+    # white noise. On 256x256 pixels (n = 65536) a sample std has a relative standard error of
+    # 1/√(2n) = 0.28 % and a sample mean / correlation an error of 1/√n = 0.39 % (of σ): 1.5 %
+    # is 5 standard errors of a std and 3.8 of a mean (measured for SN123: std +0.32 % and
+    # +0.17 %, means -0.06 % and +0.43 % of σ, correlation 0.0007).
+    g, o = fixed_pattern_maps("SN123", (256, 256), 1.0, 2.0)
+    assert np.std(g - 1) == pytest.approx(0.01, rel=0.015)
+    assert np.std(o) == pytest.approx(2.0, rel=0.015)
+    assert abs(np.mean(g - 1)) < 0.015 * 0.01 and abs(np.mean(o)) < 0.015 * 2.0
+    assert abs(np.corrcoef((g - 1).ravel(), o.ravel())[0, 1]) < 0.015
+    # the unit patterns scale with the configured rms values
+    g2, o2 = fixed_pattern_maps("SN123", (256, 256), 3.0, 0.5)
+    # (the gain maps are float32 around 1: each carries half an ulp of 1.0, 6e-8, of rounding)
+    np.testing.assert_allclose(g2 - 1, 3.0 * (g - 1), rtol=1e-5, atol=3e-7)
+    np.testing.assert_allclose(o2, 0.25 * o, rtol=1e-6)
     # The pattern is fixed across processes too (stable hash of the serial, not Python's hash()).
     code = (
         "from synth.camera.sensor import fixed_pattern_maps; "
@@ -348,23 +366,23 @@ def test_fixed_pattern_identical_across_frames_in_raw():
     # the shot and dark noise are off (noise=True but σ_d = 0 and no signal, only DSNU).
     cfg = SensorConfig(dark_noise_e=0.0, dsnu_e=5.0, prnu_pct=0.0, dark_current_e_per_s=0.0)
     zero = np.zeros((16, 16, 3), np.float32)
-    r1, _ = simulate_raw(zero, None, cfg, np.random.default_rng(1))
-    r2, _ = simulate_raw(zero, None, cfg, np.random.default_rng(2))
+    r1, _ = simulate_raw(zero, None, cfg, np.random.default_rng(1), ETENDUE)
+    r2, _ = simulate_raw(zero, None, cfg, np.random.default_rng(2), ETENDUE)
     np.testing.assert_array_equal(r1, r2)
     other = cfg.model_copy(update={"serial": 99})
-    r3, _ = simulate_raw(zero, None, other, np.random.default_rng(1))
+    r3, _ = simulate_raw(zero, None, other, np.random.default_rng(1), ETENDUE)
     assert not np.array_equal(r1, r3)
 
 
 def test_simulate_raw_info_and_rng_required():
     cfg = SensorConfig()
     proj = np.full((8, 8, 3), 1e17, np.float32)
-    raw, info = simulate_raw(proj, None, cfg, np.random.default_rng(0))
+    raw, info = simulate_raw(proj, None, cfg, np.random.default_rng(0), ETENDUE)
     assert raw.dtype == np.uint16 and raw.shape == (8, 8)
     assert info["config"]["gain_dn_per_e"] == cfg.gain_dn_per_e
-    assert info["etendue_m2_sr"] == pytest.approx(etendue_m2_sr(cfg))
+    assert info["etendue_m2_sr"] == pytest.approx(ETENDUE)
     with pytest.raises(ConfigError, match="rng"):
-        simulate_raw(proj, None, cfg, None)
+        simulate_raw(proj, None, cfg, None, ETENDUE)
 
 
 def test_auto_exposure_meters_the_percentile_and_is_invariant_to_brightness():
@@ -376,13 +394,13 @@ def test_auto_exposure_meters_the_percentile_and_is_invariant_to_brightness():
     proj = (rng.random((64, 64, 3)) * 3e17).astype(np.float32)
     amb = np.full((64, 64, 3), 2e16, np.float32)
     cfg = SensorConfig(auto_exposure=True, exposure_s=10.0, noise=False)
-    c1, info1 = auto_exposed(proj, amb, cfg)
-    e1 = passes_to_electrons(proj, amb, c1)
+    c1, info1 = auto_exposed(proj, amb, cfg, ETENDUE)
+    e1 = passes_to_electrons(proj, amb, c1, ETENDUE)
     assert np.percentile(e1, 99.0) == pytest.approx(0.8 * cfg.saturation_e, rel=1e-4)
-    c2, _ = auto_exposed(2 * proj, 2 * amb, cfg)
+    c2, _ = auto_exposed(2 * proj, 2 * amb, cfg, ETENDUE)
     assert c2.exposure_s == pytest.approx(c1.exposure_s / 2, rel=1e-6)
-    np.testing.assert_allclose(passes_to_electrons(2 * proj, 2 * amb, c2), e1, rtol=1e-5)
-    capped, _ = auto_exposed(proj * 1e-6, amb * 1e-6, cfg)
+    np.testing.assert_allclose(passes_to_electrons(2 * proj, 2 * amb, c2, ETENDUE), e1, rtol=1e-5)
+    capped, _ = auto_exposed(proj * 1e-6, amb * 1e-6, cfg, ETENDUE)
     assert capped.exposure_s == cfg.exposure_s
-    raw, info = simulate_raw(proj, amb, cfg, np.random.default_rng(0))
+    raw, info = simulate_raw(proj, amb, cfg, np.random.default_rng(0), ETENDUE)
     assert info["exposure_s_used"] == pytest.approx(c1.exposure_s)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from synthtest import TINY_RENDER
 from synthtest import run_synth as synth
 from synthtest import tiny_config as write_tiny_config
 
@@ -49,7 +50,19 @@ def samples(ds: Path) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def tiny_config(tmp_path_factory) -> Path:
-    return write_tiny_config(tmp_path_factory.mktemp("cfg") / "tiny.yaml", seed=5)
+    # Auto exposure on, with the presets' 50 ms cap (render_configs/default.yaml, paper.yaml): the
+    # sweep must meter every variant from the stored passes exactly as generate meters the render
+    # (and with a fixed exposure, the binned 117 µm pixels of these 96x60 renders saturate: 73 %
+    # of the pixels at 10 ms, where equal images prove little). The metered exposure here is
+    # ~0.3 ms, under one DLP colour cycle (4.2 ms): with the presets' sequence its anti-flicker
+    # sync would floor it at one cycle (12x over), so the projector shows its primaries
+    # continuously. A neutral ISP (no WB gains, identity CCM) keeps the 1 - 3c closed form of
+    # the crosstalk test exact: unequal WB gains turn the common-mode part that crosstalk adds
+    # into modulation.
+    return write_tiny_config(tmp_path_factory.mktemp("cfg") / "tiny.yaml", seed=5,
+                             rig={**TINY_RENDER["rig"], "projector": {"sequence": {"model": "continuous"}}},
+                             camera={"sensor": {"auto_exposure": True, "exposure_s": 0.05, "auto_exposure_sync": "free"},
+                                     "isp": {"white_balance": "none", "ccm": "identity"}})
 
 
 @pytest.fixture(scope="module")
@@ -99,20 +112,27 @@ def test_variant_is_bit_identical_to_direct_generate(swept: Path, tiny_config: P
 
 @pytest.mark.render
 def test_zero_change_sweep_reproduces_source(source: Path, swept: Path, tmp_path: Path) -> None:
-    # v001 = crosstalk 0 (no mixing, like the default None) with the default demosaicer
+    """A sweep that sets the source's own values reproduces its images; so does the grid point
+    of ``swept`` with crosstalk 0 (no mixing, like the default None) and the source's demosaicer."""
+    cfg = json.loads((source / "dataset.json").read_text())["config"]["camera"]
+    demosaic, level = cfg["isp"]["demosaic"], cfg["sensor"]["ambient_level"]
+    assert demosaic in ("bilinear", "ea")  # a point of the swept grid
     out = tmp_path / "zero"
-    synth("sweep", str(source), "--set", "isp.demosaic=ea", "--set", "ambient.level=1.0", "--out", str(out),
-          "--no-progress")
+    synth("sweep", str(source), "--set", f"isp.demosaic={demosaic}", "--set", f"ambient.level={level}", "--out",
+          str(out), "--no-progress")
+    same = {"bilinear": "v000", "ea": "v001"}[demosaic]  # crosstalk 0 x (bilinear, ea)
     for s in samples(source):
         for name in (*IMAGES, "ppn0.exr", "ppn1.exr"):
             assert digest(out / "v000" / "samples" / s.name / name) == digest(s / name), f"{s.name} {name}"
-            assert digest(swept / "v001" / "samples" / s.name / name) == digest(s / name), f"{s.name} {name}"
+            assert digest(swept / same / "samples" / s.name / name) == digest(s / name), f"{s.name} {name}"
 
 
 @pytest.mark.render
 def test_crosstalk_changes_images_and_scales_modulation_by_1_minus_3c(source: Path, swept: Path) -> None:
     """Symmetric mixing M = (1-3c) I + c J keeps a + b cos(...)'s offset and scales the
-    three-phase (zero-sum) part by 1 - 3c, so the PPN modulation b drops by that factor."""
+    three-phase (zero-sum) part by 1 - 3c, so the PPN modulation b drops by that factor, times
+    the ratio of the exposures the auto exposure metered for the two variants (recorded in
+    meta.json; the mixing lowers the brightest channel, so the exposure grows by 3-6 % here)."""
     from synth.io import read_exr, read_png
 
     for s in samples(source):
@@ -120,10 +140,17 @@ def test_crosstalk_changes_images_and_scales_modulation_by_1_minus_3c(source: Pa
             assert digest(swept / "v002" / "samples" / s.name / name) != digest(swept / "v000" / "samples" / s.name / name), name
         m0 = read_exr(swept / "v000" / "samples" / s.name / "ppn0.exr")["modulation"]
         m1 = read_exr(swept / "v002" / "samples" / s.name / "ppn0.exr")["modulation"]
+        t0, t1 = (json.loads((swept / v / "samples" / s.name / "meta.json").read_text())["cameras"][0]["sensor"]["exposure_s_used"]
+                  for v in ("v000", "v002"))
+        assert t1 != t0  # metered per variant
         lit = read_png(s / "mask0lit.png") > 0
         sel = lit & (m0 > np.percentile(m0[lit], 50))  # well-modulated pixels: noise bias small
         assert sel.sum() > 500
-        assert np.median(m1[sel] / m0[sel]) == pytest.approx(1 - 3 * 0.1, abs=0.06)
+        ratio = float(np.median(m1[sel] / m0[sel])) * t0 / t1
+        print(f"{s.name}: modulation ratio / exposure ratio = {ratio:.4f} (1 - 3c = 0.7)")
+        # measured 0.712-0.725: a little above 0.7, as the noise biases |(X, Y)| upwards more on
+        # the weaker (mixed) modulation; without the exposure correction 0.78-0.80
+        assert ratio == pytest.approx(1 - 3 * 0.1, abs=0.03)
 
 
 @pytest.mark.render
@@ -196,12 +223,17 @@ def test_gt_files_link_to_the_source(source: Path, swept: Path, tmp_path: Path) 
         for name in IMAGES:
             assert not (s / name).is_symlink()
     assert os.path.samefile(swept / "v000" / "pattern.png", source / "pattern.png")
-    moved = tmp_path / "moved"  # relative links survive moving source and sweep together
-    shutil.copytree(source.parent, moved / source.parent.name, symlinks=True)
-    shutil.copytree(swept.parent, moved / swept.parent.name, symlinks=True)
-    if os.path.relpath(source, swept.parent) == os.path.relpath(moved / source.parent.name / source.name, moved / swept.parent.name):
-        s = moved / swept.parent.name / swept.name / "v000" / "samples" / "000000"
-        assert digest(s / "disp0.pfm") == digest(source / "samples" / "000000" / "disp0.pfm")
+    # relative links survive moving source and sweep together: copy both (links as links) under
+    # a new root, keeping their relative position, and read the GT through the moved links
+    root = Path(os.path.commonpath([source.resolve(), swept.resolve()]))
+    moved = tmp_path / "moved"
+    for tree in (source, swept):
+        shutil.copytree(tree, moved / tree.resolve().relative_to(root), symlinks=True)
+    s = moved / swept.resolve().relative_to(root) / "v000" / "samples" / "000000"
+    link = s / "disp0.pfm"
+    assert link.is_symlink()
+    assert Path(os.path.realpath(link)).is_relative_to(moved.resolve()), os.path.realpath(link)
+    assert digest(link) == digest(source / "samples" / "000000" / "disp0.pfm")
     copied = tmp_path / "copied"
     synth("sweep", str(source), "--set", "sensor.crosstalk=0.05", "--copy-gt", "--out", str(copied), "--no-progress")
     for s in samples(copied / "v000"):

@@ -37,8 +37,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy import optimize, special
 
+from synth.errors import ConfigError
 from synth.rig.geometry import PinholeCamera
-from synth.rig.lens import CameraOpticsConfig
+from synth.rig.lens import CameraOpticsConfig, aperture_radius_m, disc_kernel
 
 __all__ = [
     "OpticsPlan",
@@ -65,6 +66,50 @@ _INTERPOLATION = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cub
 #: renormalised
 _PSF_TAIL = 0.02
 _PSF_MAX_RADIUS_PX = 16
+
+
+# --------------------------------------------------------------------------------------------
+# Defocus from the depth
+# --------------------------------------------------------------------------------------------
+
+#: spacing of the depth layers of :func:`defocus_by_depth` (circle-of-confusion diameters, px)
+DEFOCUS_LAYER_STEP_PX = 0.5
+#: depth given to pixels without a surface (m): far, effectively at infinity
+FAR_DEPTH_M = 1e3
+
+
+def coc_diameter_px(depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig) -> np.ndarray:
+    """Per pixel, the circle-of-confusion diameter (render px) of a thin lens focused at
+    ``focus_distance_m``: ``2 R fx |1/z - 1/S|`` (``synth.rig.lens.circle_of_confusion_px``)."""
+    z = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, FAR_DEPTH_M).astype(np.float64)
+    r = aperture_radius_m(cam.focal_length_mm, optics.f_number)
+    return 2.0 * r * cam.fx_px * np.abs(1.0 / z - 1.0 / optics.focus_distance_m)
+
+
+def defocus_by_depth(image: F32Array, depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig) -> F32Array:
+    """Thin-lens defocus of the ideal (pinhole) image from its depth: every pixel's light spread
+    over its own circle of confusion (a scatter, so light is conserved), computed in depth layers
+    ``DEFOCUS_LAYER_STEP_PX`` apart: ``Σ_l disc(d_l) ⊛ (image · w_l)`` with hat weights w_l of the
+    pixel's diameter between the two nearest layers. Exact for a fronto-parallel surface; at an
+    occlusion edge a blurred background also spreads over the foreground (the thin lens would
+    see partly around it): the error is measured against the ``render`` method in ``make bench``
+    (section ``optics``)."""
+    c = coc_diameter_px(depth_m, cam, optics)
+    n = int(math.ceil(float(c.max()) / DEFOCUS_LAYER_STEP_PX)) if c.size else 0
+    if n == 0:
+        return image
+    out = np.zeros_like(image, dtype=np.float32)
+    x = c / DEFOCUS_LAYER_STEP_PX
+    for layer in range(n + 1):
+        w = np.clip(1.0 - np.abs(x - layer), 0.0, None).astype(np.float32)
+        if not w.any():
+            continue
+        src = image * w[..., None]
+        if layer == 0:
+            out += src
+        else:
+            out += cv2.filter2D(src, -1, disc_kernel(layer * DEFOCUS_LAYER_STEP_PX), borderType=cv2.BORDER_REFLECT)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -359,9 +404,10 @@ class OpticsPlan:
 
     @property
     def forms_image(self) -> bool:
-        """Whether the lens changes the optical image (blur, aberration, distortion, vignetting)."""
-        return (any(k is not None for k in self.kernels) or any(m is not None for m in self.raw_maps)
-                or self.illumination is not None)
+        """Whether the lens changes the optical image (defocus, blur, aberration, distortion,
+        vignetting)."""
+        return (self.optics.defocus == "depth" or any(k is not None for k in self.kernels)
+                or any(m is not None for m in self.raw_maps) or self.illumination is not None)
 
     @property
     def is_identity(self) -> bool:
@@ -375,7 +421,8 @@ class OpticsPlan:
             "stage": "optics",
             "model": self.optics.model,
             "config": self.optics.model_dump(mode="json"),
-            "thin_lens_render": self.optics.thin_lens,
+            "defocus": self.optics.defocus,
+            "thin_lens_render": self.optics.renders_defocus,
             "psf_kernel_size_px": [None if k is None else int(k.shape[0]) for k in self.kernels],
             "corner_relative_illumination": None if self.illumination is None else float(
                 min(self.illumination[0, 0], self.illumination[-1, -1], self.illumination[0, -1],
@@ -410,12 +457,17 @@ def _warp(ch: F32Array, maps: tuple[F32Array, F32Array]) -> F32Array:
     return out
 
 
-def optical_image(rate: F32Array, plan: OpticsPlan) -> F32Array:
+def optical_image(rate: F32Array, plan: OpticsPlan, depth_m: np.ndarray | None = None) -> F32Array:
     """The ideal rectified image (float32 [H, W, 3], any linear unit) -> the optical image on the
-    raw sensor: per channel, PSF blur, then the chromatic-aberration + distortion warp
-    (:func:`_warp`), then the relative illumination."""
+    raw sensor: defocus from the depth (``defocus: depth``, :func:`defocus_by_depth`; ``depth_m``
+    the GT z-depth [H, W]), then per channel the PSF blur, the chromatic-aberration + distortion
+    warp (:func:`_warp`), then the relative illumination."""
     if not plan.forms_image:
         return rate
+    if plan.optics.defocus == "depth":
+        if depth_m is None:
+            raise ConfigError("camera.optics.defocus=depth needs the GT depth of the camera (depth{i}.exr)")
+        rate = defocus_by_depth(rate, depth_m, plan.cam, plan.optics)
     out = np.empty_like(rate, dtype=np.float32)
     for c in range(3):
         ch = np.ascontiguousarray(rate[..., c], dtype=np.float32)

@@ -111,17 +111,18 @@ def develop_camera(
     rng: np.random.Generator,
     primaries: np.ndarray | None = None,
     start_phase: float = 0.0,
+    depth_m: np.ndarray | None = None,
 ) -> CameraImages:
     """One camera: linear passes (QE-weighted photon radiance, [H, W, 3], the ideal rectified
     image; ``primaries``: the projector pass split by primary, [3, H, W, 3]) -> optical image on
     the raw sensor (with the projector's per-primary gains for this exposure) -> raw -> ISP linear
-    RGB -> rectified -> PPN.
+    RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``).
 
     PPN runs on the rectified linear output of the ISP (before the tone curve), which is where
     the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes.
     """
     plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
-    lens = functools.partial(optical_image, plan=plan) if plan.forms_image else None
+    lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
     gains = setup.primary_gains(start_phase)
     raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr, lens, primaries, gains,
                                setup.exposure_quantum_s)
@@ -151,6 +152,7 @@ def develop_pair(
     illuminant: Illuminant,
     sample_seed: int,
     primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+    depths: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
 ) -> tuple[CameraImages, CameraImages]:
     """Both cameras, in two threads: numpy's random generators, OpenCV and most numpy kernels
     release the GIL, and each camera has its own generator, so the result does not depend on
@@ -162,7 +164,7 @@ def develop_pair(
 
     def one(i: int) -> CameraImages:
         return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
-                              primaries[i], phase)
+                              primaries[i], phase, depths[i])
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         return tuple(pool.map(one, range(2)))  # type: ignore[return-value]

@@ -580,21 +580,23 @@ def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None 
     """The config with the exposure auto exposure chooses for a mean electron rate [H, W, 3]
     (e-/s, before the channel crosstalk): the ``auto_exposure_percentile`` of the crosstalked rate
     lands at ``auto_exposure_target`` of the full well, capped at ``cfg.exposure_s``; with
-    ``quantum_s`` (anti-flicker, ``auto_exposure_sync``) rounded down to a whole number of quanta,
-    at least one unless the cap is shorter than one."""
+    ``quantum_s`` (anti-flicker, ``auto_exposure_sync``) rounded down to a whole number of quanta
+    when it spans at least one."""
     metered_rate = float(np.percentile(apply_crosstalk(rate, cfg), cfg.auto_exposure_percentile))
     t = cfg.exposure_s
     if metered_rate > 0:
         t = min(cfg.exposure_s, cfg.auto_exposure_target * cfg.saturation_e / metered_rate)
     info = {"metered_e_per_s": metered_rate, "exposure_s": t, "cap_s": cfg.exposure_s}
     if quantum_s is not None:
-        # whole quanta, at least one, never above the cap; an exposure below one quantum cannot
-        # be synchronised and stays as metered (it then sees the colour sequence unbalanced)
-        n = max(1, math.floor(t / quantum_s + 1e-9))
-        if n * quantum_s <= cfg.exposure_s * (1 + 1e-12):
+        # whole quanta, rounded down (never above the cap or the metered exposure), or up to one
+        # quantum while that keeps the metered percentile within the full well; a shorter
+        # exposure cannot be synchronised and stays as metered (the sequence then unbalances the
+        # primaries)
+        n = math.floor(t / quantum_s + 1e-9)
+        if n == 0 and t >= quantum_s * cfg.auto_exposure_target and quantum_s <= cfg.exposure_s:
+            n = 1  # one quantum keeps the metered percentile within the full well
+        if n >= 1:
             t = n * quantum_s
-        else:
-            n = 0
         info.update({"exposure_s": t, "sync_quantum_s": quantum_s, "sync_quanta": n})
     return cfg.model_copy(update={"exposure_s": t}), {"auto_exposure": info}
 

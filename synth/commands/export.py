@@ -15,7 +15,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
             "Write DIR/FlyingThings3D/{frames_finalpass,frames_cleanpass,disparity}/{TRAIN,TEST}/A/<sample>/"
             "{left,right}/0000.{png,pfm} as relative symlinks (or copies). TRAIN = the train split, "
             "TEST = val + test. IGEV's root is DIR/FlyingThings3D, RAFT-Stereo's root is DIR. "
-            "See synth.train.export for the exact globs."
+            "See synth.train.export for the exact globs. Every source file is checked first and the tree "
+            "appears whole or not at all; an earlier export of the same dataset is replaced."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -25,13 +26,23 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--image", choices=["rgb", "ppn"], default="rgb",
                    help="what goes into frames_*: the ISP image (im*.png) or the PPN encoding (ppn*.png)")
     p.add_argument("--copy", action="store_true", help="copy files instead of relative symlinks")
+    p.add_argument("--scale", metavar="S", type=float, default=1.0,
+                   help="resize by S in (0, 1]: images area-averaged, disparity x the width ratio (exact: disparity "
+                        "scales with the width), e.g. to bring the data's disparity under a network's 192 px")
+    p.add_argument("--crop", metavar=("H", "W"), type=int, nargs=2, default=None,
+                   help="centred crop in pixels after --scale (disparity is unchanged by a crop)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a non-empty --out that is not an export of this dataset (an earlier export of the "
+                        "same dataset is always replaced)")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     from synth.train.export import export_sceneflow
 
-    rec = export_sceneflow(args.dataset, args.out, image=args.image, copy=args.copy)
+    rec = export_sceneflow(args.dataset, args.out, image=args.image, copy=args.copy, scale=args.scale,
+                           crop_hw=None if args.crop is None else tuple(args.crop), force=args.force)
+    size = "" if rec["scale"] == 1.0 and rec["crop_hw"] is None else f", scale {rec['scale']:g}, crop {rec['crop_hw']}"
     print(f"wrote {args.out}: TRAIN {rec['counts']['TRAIN']}, TEST {rec['counts']['TEST']} pairs ({rec['files']}, "
-          f"image {rec['image']}); IGEV root {rec['igev_root']}, RAFT-Stereo root {rec['raft_stereo_root']}")
+          f"image {rec['image']}{size}); IGEV root {rec['igev_root']}, RAFT-Stereo root {rec['raft_stereo_root']}")
     return 0

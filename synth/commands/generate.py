@@ -14,6 +14,9 @@ from typing import Any
 from synth.config import load_config
 from synth.errors import SynthError
 
+#: What ``synth`` prints after Ctrl-C (see :mod:`synth.cli`).
+INTERRUPT_HINT = "complete samples are kept; rerun with --resume to finish"
+
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -27,11 +30,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--config", metavar="YAML", type=Path, default=None, help="config file (default: built-in defaults)")
+    p.add_argument("--config", metavar="YAML", type=Path, default=None,
+                   help="config file (default: with --resume the dataset's own DIR/config.yaml, else the built-in "
+                        "defaults, which equal render_configs/default.yaml)")
     p.add_argument("--num", metavar="N", type=int, required=True, help="number of samples (indices 0..N-1)")
     p.add_argument("--out", metavar="DIR", type=Path, required=True, help="dataset folder")
     p.add_argument("--seed", metavar="S", type=int, default=None, help="dataset seed (overrides the config's)")
-    p.add_argument("--resume", action="store_true", help="finish an interrupted dataset in DIR (same config)")
+    p.add_argument("--resume", action="store_true",
+                   help="finish an interrupted dataset in DIR with its own config.yaml (or the same --config)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set render.ambient_spp=64 (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="validate the config and print the plan; render nothing")
@@ -57,7 +63,11 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
-    cfg = load_config(args.config, overrides)
+    config_path = args.config
+    if config_path is None and args.resume and (args.out / "config.yaml").is_file():
+        config_path = args.out / "config.yaml"  # the dataset's own config: what --resume must reproduce
+        print(f"config: {config_path} (the dataset's own; --config overrides it)")
+    cfg = load_config(config_path, overrides)
     if args.num < 0:
         raise ConfigError(f"--num must be >= 0, got {args.num}")
     EXECUTORS.get_method(args.executor, key="--executor")
@@ -82,21 +92,20 @@ def run(args: argparse.Namespace) -> int:
     print(plan)
     check_memory(memory)
     if args.dry_run:
+        from synth.dataset.writer import check_output
+
+        done = check_output(args.out, cfg, args.resume)  # what the real run would refuse, refused now
+        if done:
+            print(f"resume: {done} complete samples in {args.out}; {max(0, args.num - done)} to render")
         return 0
     options = ExecutorOptions(workers=workers, retries=args.retries, address=args.address)
     try:
         summary, ok = generate_dataset(ctx, args.out, args.num, resume=args.resume, progress=not args.no_progress,
                                        executor=args.executor, options=options, report_failures=True)
-    except ConfigError:
-        raise
-    except SynthError as exc:
-        print(f"synth generate: error: {exc}", file=sys.stderr)
-        return 1
     except OSError as exc:
-        from synth.dataset.writer import os_error_message
+        from synth.dataset.writer import DatasetError, os_error_message
 
-        print(f"synth generate: error: {os_error_message(exc, 'write', args.out)}", file=sys.stderr)
-        return 1
+        raise DatasetError(os_error_message(exc, "write", args.out)) from None
     print(summary)
     return 0 if ok else 1
 
@@ -148,12 +157,10 @@ def generate_dataset(
     rate = n_new / report.elapsed_s if n_new and report.elapsed_s > 0 else float("nan")
     worst = manifest["worst_gt_reprojection_error_px"]
     worst_s = f"{worst:.2e} px" if worst is not None else "n/a"
-    d_lo, d_hi = ctx.rig.disparity_range_px(*ctx.cfg.scene.z_range_m)
     summary = (
         f"done: {manifest['num_samples']} samples in {out_dir} ({n_new} rendered now, "
         f"{per:.2f} s per sample, {rate:.2f} samples/s); splits {manifest['splits']}; worst GT reprojection error {worst_s}; "
-        f"disparity range {d_lo:.0f}-{d_hi:.0f} px over z {ctx.cfg.scene.z_range_m[0]}-{ctx.cfg.scene.z_range_m[1]} m; "
-        f"PPN decoder {ctx.cfg.ppn.decoder}"
+        f"{data_disparity_range(manifest)}; PPN decoder {ctx.cfg.ppn.decoder}"
     )
     if report.failed:
         text = failure_summary(report, out_dir)
@@ -162,3 +169,14 @@ def generate_dataset(
         print(text, file=sys.stderr)
         return summary.replace("done:", f"incomplete ({len(report.failed)} failed):", 1), False
     return (summary, True) if report_failures else summary
+
+
+def data_disparity_range(manifest: dict[str, Any]) -> str:
+    """``"disparity in the data 12-31 px (left GT, over 4 samples)"``: the range over the samples'
+    own GT (``disparity_range_px`` of each manifest record), not the config's z range."""
+    ranges = [r["disparity_range_px"] for r in manifest.get("samples", []) if r.get("disparity_range_px")]
+    ranges = [(lo, hi) for lo, hi in ranges if hi > 0]
+    if not ranges:
+        return "disparity in the data: no finite GT pixels"
+    lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
+    return f"disparity in the data {lo:.0f}-{hi:.0f} px (left GT, over {len(ranges)} samples)"

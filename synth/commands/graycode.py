@@ -25,7 +25,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("scene", type=Path, help="scene spec YAML (scenes/*.yaml or a sample's scene.yaml)")
-    p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output folder (new or empty)")
+    p.add_argument("--out", metavar="DIR", type=Path, required=True,
+                   help="output folder (new or empty; it appears when the run is done)")
     p.add_argument("--config", metavar="YAML", type=Path, default=None, help="dataset config (rig, render, camera)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help="config override, e.g. rig.resolution_scale=0.05")
     p.add_argument("--gc", metavar="KEY=VALUE", action="append", default=[], dest="gc_overrides",
@@ -57,37 +58,60 @@ def gc_config(overrides: list[str]):
         raise validation_error_to_config_error(exc, GraycodeConfig, "--gc", ("graycode",)) from None
 
 
+def check_sweep_values(ctx, key: str, values: list[float]) -> None:
+    """Validate every swept value before anything renders (a bad value names the key)."""
+    from pydantic import ValidationError
+
+    from synth.camera.sensor import SensorConfig
+    from synth.config_base import validation_error_to_config_error
+    from synth.errors import ConfigError
+    from synth.studies.graycode import camera_configs
+
+    for v in values:
+        if key == "albedo":
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"--sweep albedo={v:g}: must lie in [0, 1]")
+            continue
+        try:
+            camera_configs(ctx, {key: v})
+        except ValidationError as exc:
+            raise validation_error_to_config_error(exc, SensorConfig, f"--sweep {key}={v:g}", ("camera", "sensor")) from None
+
+
 def run(args: argparse.Namespace) -> int:
     from synth.config import config_to_dict, load_config
     from synth.dataset.writer import GenerationContext
-    from synth.errors import ConfigError
-    from synth.studies.graycode import parse_sweep, simulate_graycode, sweep, write_curve, write_result
+    from synth.io.atomic import atomic_output_dir
     from synth.scene.spec import load_scene
+    from synth.studies.graycode import parse_sweep, simulate_graycode, sweep, write_curve, write_result
 
     cfg = load_config(args.config, args.overrides)
     gc = gc_config(args.gc_overrides)
     sweeps = [parse_sweep(s) for s in args.sweeps]
     spec = load_scene(args.scene)
     out: Path = args.out
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError(f"--out {out} exists and is not an empty folder; choose a new one")
     ctx = GenerationContext.build(cfg)
-    seed = spec.seed if args.seed is None else args.seed
-    t0 = time.perf_counter()
-    result, renders = simulate_graycode(ctx, spec, gc, seed)
-    write_result(out, result, renders, gc, {"scene": str(args.scene), "seed": seed, "dataset_config": config_to_dict(cfg)})
-    m, c = result.metrics, result.cost
-    print(
-        f"wrote {out}: EPE {m['epe_px']:.4f} px, bad-1 {m['bad_1']:.4f}, coverage {m['coverage']:.3f} "
-        f"({c['resolution'][0]}x{c['resolution'][1]}, period {renders.seq.period_px} px, {renders.seq.n_bits} Gray bits, "
-        f"{c['renders']['total']} renders, {c['total_s']:.1f} s)"
-    )
     for key, values in sweeps:
-        print(f"sweep {key}: {len(values)} values" + (" (re-renders each)" if key == "albedo" else " (sensor stage only)"))
-        rows = sweep(ctx, spec, key, values, gc, seed, renders=renders)
-        for r in rows:
-            print(f"  {key}={r[key]:g}: EPE {r['epe_px']:.4f} px, bad-1 {r['bad_1']:.4f}, coverage {r['coverage']:.3f}, {r['seconds']:.1f} s")
-        paths = write_curve(out, key, rows)
-        print(f"  wrote {', '.join(p.name for p in paths)}")
-    print(f"done in {time.perf_counter() - t0:.1f} s")
+        check_sweep_values(ctx, key, values)
+    seed = spec.seed if args.seed is None else args.seed
+    # the output is a temporary folder until every render and file is done: an --out that cannot
+    # be written fails before the first render, and a failed run leaves nothing behind
+    with atomic_output_dir(out, "--out") as tmp:
+        t0 = time.perf_counter()
+        result, renders = simulate_graycode(ctx, spec, gc, seed)
+        write_result(tmp, result, renders, gc, {"scene": str(args.scene), "seed": seed, "dataset_config": config_to_dict(cfg)})
+        m, c = result.metrics, result.cost
+        print(
+            f"measured: EPE {m['epe_px']:.4f} px, bad-1 {m['bad_1']:.4f}, coverage {m['coverage']:.3f} "
+            f"({c['resolution'][0]}x{c['resolution'][1]}, period {renders.seq.period_px} px, {renders.seq.n_bits} Gray bits, "
+            f"{c['renders']['total']} renders, {c['total_s']:.1f} s)"
+        )
+        for key, values in sweeps:
+            print(f"sweep {key}: {len(values)} values" + (" (re-renders each)" if key == "albedo" else " (sensor stage only)"))
+            rows = sweep(ctx, spec, key, values, gc, seed, renders=renders)
+            for r in rows:
+                print(f"  {key}={r[key]:g}: EPE {r['epe_px']:.4f} px, bad-1 {r['bad_1']:.4f}, coverage {r['coverage']:.3f}, {r['seconds']:.1f} s")
+            paths = write_curve(tmp, key, rows)
+            print(f"  curve: {', '.join(p.name for p in paths)}")
+    print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")
     return 0

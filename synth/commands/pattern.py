@@ -3,21 +3,19 @@
 Example::
 
     synth pattern --out out/pattern
-    synth pattern --config configs/default.yaml --out out/pattern --max-disp 192
+    synth pattern --config render_configs/paper.yaml --out out/pattern --max-disp 192
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
 
 from synth.config_base import validation_error_to_config_error
-from synth.errors import ConfigError
 from synth.rig.pattern import PatternConfig, PatternQuality, make_pattern, pattern_quality, save_pattern
 
 DEFAULT_WINDOW_PX = 11
@@ -44,8 +42,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         type=Path,
         default=None,
         help=(
-            "YAML holding either a pattern config mapping (width_px, cell_px, scramble, ...) or a "
-            "full config with a top-level 'pattern:' key; without it the defaults are used"
+            "a synth config (render_configs/*.yaml, a dataset's config.yaml: its pattern section and "
+            "projector response) or a bare pattern mapping (width_px, cell_px, scramble, ...); "
+            "default: the built-in defaults"
         ),
     )
     p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output folder")
@@ -70,43 +69,37 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=DEFAULT_MAX_DISP_PX,
         help="largest shift searched along a row, projector pixels",
     )
-    p.set_defaults(func=run)
     return p
 
 
-def load_pattern_config(path: Path | None) -> PatternConfig:
-    """Read a :class:`PatternConfig` from a YAML file (see ``--config``); defaults without one.
+def load_pattern_config(path: Path | None) -> tuple[PatternConfig, Any]:
+    """The :class:`PatternConfig` (and the projector response it is built for) of ``--config``.
+
+    The file is either a full ``synth generate`` config (any shipped ``render_configs/*.yaml``
+    or a dataset's ``config.yaml``; validated whole, its ``pattern`` section and
+    ``rig.projector.response`` are used) or a bare pattern mapping (``width_px``, ``cell_px``,
+    ...). Without a file: the built-in defaults.
 
     Raises
     ------
     ConfigError
         When the file cannot be read or parsed, or the config is invalid.
     """
-    if path is None:
-        return PatternConfig()
-    import yaml
+    from synth.config import GenerateConfig, load_config, read_yaml
 
+    if path is None:
+        cfg = load_config(None)
+        return cfg.pattern, cfg.rig.projector.response
+    data = read_yaml(path)
+    keys = set(data)
+    full, bare = set(GenerateConfig.model_fields), set(PatternConfig.model_fields)
+    if "pattern" in keys or (keys <= full and keys - bare):
+        cfg = load_config(path)
+        return cfg.pattern, cfg.rig.projector.response
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"--config: cannot read {path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"--config: {path} is not valid YAML: {exc}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"--config: {path} must hold a mapping, got {type(data).__name__}")
-    prefix: tuple[str, ...] = ()
-    if "pattern" in data:
-        data, prefix = data["pattern"], ("pattern",)
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise ConfigError(f"pattern: must be a mapping, got {type(data).__name__}")
-    try:
-        return PatternConfig.model_validate(data)
+        return PatternConfig.model_validate(data), None
     except ValidationError as exc:
-        raise validation_error_to_config_error(exc, PatternConfig, str(path), prefix) from None
+        raise validation_error_to_config_error(exc, PatternConfig, str(path)) from None
 
 
 def _histogram_chart(q: PatternQuality, width: int = 40) -> list[str]:
@@ -148,24 +141,19 @@ def format_report(q: PatternQuality, cfg: PatternConfig) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Write the pattern into ``args.out`` and print its quality report; 2 on a config error."""
-    try:
-        cfg = load_pattern_config(args.config)
-        pattern = make_pattern(cfg)
-        quality = pattern_quality(
-            pattern,
-            window_px=args.window,
-            min_disp_px=args.min_disp,
-            max_disp_px=args.max_disp,
-        )
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        names = save_pattern(pattern, args.out)
-    except OSError as exc:
-        print(f"error: cannot write into {args.out}: {exc}", file=sys.stderr)
-        return 1
+    """Write the pattern into ``args.out`` and print its quality report."""
+    from synth.io.atomic import atomic_output_dir
+
+    cfg, response = load_pattern_config(args.config)
+    pattern = make_pattern(cfg, response)
+    quality = pattern_quality(
+        pattern,
+        window_px=args.window,
+        min_disp_px=args.min_disp,
+        max_disp_px=args.max_disp,
+    )
+    with atomic_output_dir(args.out, "--out", merge=True) as tmp:
+        names = save_pattern(pattern, tmp)
     print(format_report(quality, cfg))
     print("")
     print(f"wrote {', '.join(names.values())} into {args.out}")

@@ -29,10 +29,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
+
     import numpy as np
 
     from synth.errors import ConfigError
     from synth.io import read_calib, read_pfm, read_png
+    from synth.io.atomic import atomic_output_files
     from synth.train.pointcloud import (
         colormap_png,
         disparity_to_depth,
@@ -42,19 +45,26 @@ def run(args: argparse.Namespace) -> int:
     from synth.train.samples import load_ground_truth, parse_masks
 
     s: Path = args.sample
-    if not (s / "calib.txt").is_file():
+    if not s.is_dir():
+        raise ConfigError(f"SAMPLE {s}: not a folder (expected a sample folder holding calib.txt, disp0.pfm, im0.png)")
+    if not (s / "calib.txt").exists():
         raise ConfigError(f"{s}: no calib.txt (is it a sample folder?)")
+    if args.error_max_mm is not None and not (math.isfinite(args.error_max_mm) and args.error_max_mm > 0):
+        raise ConfigError(f"--error-max-mm: must be a finite number > 0, got {args.error_max_mm}")
+    if args.out.is_dir():
+        raise ConfigError(f"--out {args.out}: is a folder, expected a .ply file name")
     calib = read_calib(s / "calib.txt")
     masks = parse_masks(args.masks)
     gt = load_ground_truth(s, 0, masks)
     disp = gt.disparity_px if args.pred is None else read_pfm(args.pred)
-    if disp.shape != gt.disparity_px.shape:
+    if disp.ndim != 2 or disp.shape != gt.disparity_px.shape:
         raise ConfigError(f"--pred {args.pred}: shape {disp.shape} differs from the GT {gt.disparity_px.shape}")
     keep = gt.valid if (args.pred is None or masks != ("finite",)) else None
     xyz, used = disparity_to_points(disp, calib, keep)
-    rgb = read_png(s / "im0.png")[..., :3][used]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_ply(args.out, xyz, rgb)
+    im0 = read_png(s / "im0.png")
+    if im0.shape[:2] != disp.shape:
+        raise ConfigError(f"{s / 'im0.png'}: {im0.shape[1]}x{im0.shape[0]} px, the disparity is {disp.shape[1]}x{disp.shape[0]}")
+    rgb = (im0 if im0.ndim == 3 else np.repeat(im0[..., None], 3, axis=2))[..., :3][used]
     stem = args.out.with_suffix("")
     z_gt = disparity_to_depth(gt.disparity_px, calib)
     z_gt[~gt.valid] = np.inf
@@ -62,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         png = Path(f"{stem}_depth.png")
         finite = z_gt[np.isfinite(z_gt)]
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-        side = colormap_png(png, z_gt, lo, hi, "GT depth Z", "m")
+        image, what, unit = z_gt, "GT depth Z", "m"
     else:
         png = Path(f"{stem}_depth_error.png")
         z_pred = disparity_to_depth(disp, calib)
@@ -71,7 +81,11 @@ def run(args: argparse.Namespace) -> int:
         err_mm[ok] = np.abs(z_pred[ok] - z_gt[ok]) * 1000.0
         hi = args.error_max_mm if args.error_max_mm is not None else (
             float(np.percentile(err_mm[ok], 99)) if ok.any() else 1.0)
-        side = colormap_png(png, err_mm, 0.0, hi, "|Z_pred - Z_gt|", "mm")
+        lo, image, what, unit = 0.0, err_mm, "|Z_pred - Z_gt|", "mm"
+    with atomic_output_files("--out") as files:  # the PLY, the image and its legend appear together
+        write_ply(files.path(args.out), xyz, rgb)
+        side = colormap_png(files.path(png), image, lo, hi, what, unit,
+                            sidecar_path=files.path(Path(f"{png}.json")), image_name=png.name)
     print(f"wrote {args.out} ({len(xyz)} points) and {png} (scale {side['vmin']:.4g}..{side['vmax']:.4g} {side['unit']}, "
           f"legend in {png.name}.json)")
     return 0

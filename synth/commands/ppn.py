@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -84,24 +83,28 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=d.modulation_full_scale,
         help="modulation mapped to 255 in the encoding",
     )
-    p.set_defaults(func=run)
     return p
 
 
 def _read_rgb(path: Path) -> np.ndarray:
     import cv2
 
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    from synth.errors import InputFileError
+    from synth.io.native_output import captured_native_output
+    from synth.io.text import read_bytes_file
+
+    data = np.frombuffer(read_bytes_file(path, "image file"), dtype=np.uint8)
+    if data.size == 0:
+        raise InputFileError(f"{path}: empty file, expected an image")
+    with captured_native_output(pass_on=False) as native:
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise ConfigError(f"{path}: not an image OpenCV can decode")
+        why = native.first_line()
+        raise InputFileError(f"{path}: not an image OpenCV can decode (truncated or corrupt?)" + (f": {why}" if why else ""))
     if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise ConfigError(f"{path}: expected an RGB image, got shape {img.shape}")
+        raise InputFileError(f"{path}: expected an RGB image, got shape {img.shape}")
     if img.dtype not in (np.uint8, np.uint16):
-        raise ConfigError(f"{path}: expected 8- or 16-bit pixels, got {img.dtype}")
+        raise InputFileError(f"{path}: expected 8- or 16-bit pixels, got {img.dtype}")
     return np.ascontiguousarray(img[..., 2::-1])  # BGR(A) -> RGB
 
 
@@ -122,14 +125,16 @@ def _write_exr(path: Path, result: PpnResult) -> None:
 
 
 def _write_png(path: Path, rgb_u8: np.ndarray) -> None:
-    import cv2
+    from synth.io import write_png_u8
 
-    if not cv2.imwrite(os.fspath(path), np.ascontiguousarray(rgb_u8[..., ::-1])):
-        raise ConfigError(f"{path}: could not write PNG")
+    write_png_u8(path, rgb_u8)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``synth ppn``; 0 on success, 2 on bad arguments or unreadable input."""
+    from synth.config_base import validation_error_to_config_error
+    from synth.io.atomic import atomic_output_dir
+
     try:
         cfg = PpnConfig(
             decoder=args.decoder,
@@ -140,28 +145,11 @@ def run(args: argparse.Namespace) -> int:
             gamma=args.gamma,
             modulation_full_scale=args.modulation_full_scale,
         )
-        images = [_read_rgb(Path(args.left)), _read_rgb(Path(args.right))]
-        if images[0].shape != images[1].shape:
-            raise ConfigError(
-                f"LEFT and RIGHT differ in size: {images[0].shape} vs {images[1].shape}"
-            )
     except ValidationError as err:
-        msgs = "; ".join(
-            f"{'.'.join(map(str, e['loc'])) or 'ppn'}: {e['msg'].removeprefix('Value error, ')}"
-            for e in err.errors()
-        )
-        print(f"synth ppn: {msgs}", file=sys.stderr)
-        return 2
-    except ConfigError as err:
-        print(f"synth ppn: {err}", file=sys.stderr)
-        return 2
-
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"synth ppn: --out {out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        raise validation_error_to_config_error(err, PpnConfig, "ppn") from None
+    images = [_read_rgb(Path(args.left)), _read_rgb(Path(args.right))]
+    if images[0].shape != images[1].shape:
+        raise ConfigError(f"LEFT and RIGHT differ in size: {images[0].shape} vs {images[1].shape}")
     sidecar: dict[str, Any] = {
         "config": cfg.model_dump(mode="json"),
         "decoder": cfg.decoder,
@@ -169,11 +157,12 @@ def run(args: argparse.Namespace) -> int:
         "inputs": [os.fspath(args.left), os.fspath(args.right)],
         "views": [],
     }
-    for i, img in enumerate(images):
-        res = ppn(img, cfg)
-        _write_png(out / f"ppn{i}.png", ppn_to_u8(res, cfg.encoding, cfg.modulation_full_scale))
-        _write_exr(out / f"ppn{i}.exr", res)
-        sidecar["views"].append({"index": i, "dtype": str(img.dtype), **res.info()})
-    (out / "ppn.json").write_text(json.dumps(sidecar, indent=2) + "\n", encoding="utf-8")
-    print(f"wrote ppn0/ppn1 (.png, .exr) and ppn.json to {out}")
+    with atomic_output_dir(Path(args.out), "--out", merge=True) as out:
+        for i, img in enumerate(images):
+            res = ppn(img, cfg)
+            _write_png(out / f"ppn{i}.png", ppn_to_u8(res, cfg.encoding, cfg.modulation_full_scale))
+            _write_exr(out / f"ppn{i}.exr", res)
+            sidecar["views"].append({"index": i, "dtype": str(img.dtype), **res.info()})
+        (out / "ppn.json").write_text(json.dumps(sidecar, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote ppn0/ppn1 (.png, .exr) and ppn.json to {args.out}")
     return 0

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -33,29 +31,25 @@ def run(args: argparse.Namespace) -> int:
     from synth.config import load_config
     from synth.dataset.writer import GenerationContext, render_and_develop, sample_meta, write_json, write_sample_files
     from synth.errors import ConfigError
+    from synth.io.atomic import atomic_output_dir
     from synth.render.ground_truth import require_passed
     from synth.scene.spec import load_scene
 
     cfg = load_config(args.config, args.overrides)
     spec = load_scene(args.scene)
     out: Path = args.out
-    if out.exists():
+    if out.exists() or out.is_symlink():
         raise ConfigError(f"--out {out} already exists; choose a new folder")
     ctx = GenerationContext.build(cfg)
     seed = spec.seed if args.seed is None else args.seed
-    t0 = time.perf_counter()
-    rendered, check, images = render_and_develop(ctx, spec, seed)
-    require_passed(check, str(args.scene))
-    tmp = out.with_name(f".tmp-{out.name}-{os.getpid()}")
-    tmp.mkdir(parents=True)
-    try:
+    # the temporary folder is made before rendering: an --out that cannot be written fails now
+    with atomic_output_dir(out, "--out") as tmp:
+        t0 = time.perf_counter()
+        rendered, check, images = render_and_develop(ctx, spec, seed)
+        require_passed(check, str(args.scene))
         write_sample_files(tmp, ctx, spec, rendered, images)
         rendered.timing_s["total_s"] = time.perf_counter() - t0
         write_json(tmp / "meta.json", sample_meta(ctx, None, seed, spec, rendered, check, images))
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     print(
         f"wrote {out} in {rendered.timing_s['total_s']:.2f} s; GT reprojection error "
         f"{check.max_error_px:.2e} px (max over {check.checked_pixels} non-occluded pixels); PPN decoder {cfg.ppn.decoder}"

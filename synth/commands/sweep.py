@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
-from synth.errors import ConfigError, SynthError
+#: What ``synth`` prints after Ctrl-C (see :mod:`synth.cli`).
+INTERRUPT_HINT = "the finished variant samples are kept; rerun with --resume to finish"
 
 EPILOG = """\
 keys: sensor.X (both cameras), sensor_right.X, isp.X, isp_right.X, ppn.X, ambient.level,
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         axis = parse_axis(text)
         axes = [a for a in axes if a.key != axis.key] + [axis]
     plan = make_plan(axes, num_random=args.random, seed=args.seed, settings=settings)
-    source = open_source(args.dataset)
+    source = open_source(args.dataset, verify=True)  # every source sample checked before anything is written
     variants = plan_variants(source.config, plan)
     mode = f"random {plan.num_random} of {plan.grid_size}" if plan.mode == "random" else "grid"
     print(f"plan: {len(variants)} variants ({mode}: " + " x ".join(f"{a.key}[{len(a.values)}]" for a in plan.axes)
@@ -82,11 +82,7 @@ def run(args: argparse.Namespace) -> int:
         for v in variants:
             print(f"  {v.name}: " + ", ".join(f"{k}={val!r}" for k, val in v.parameters.items()))
         return 0
-    try:
-        summary = sweep_dataset(args.dataset, args.out, plan, copy_gt=args.copy_gt, resume=args.resume,
-                                workers=args.workers, progress=not args.no_progress)
-    except SynthError as exc:
-        print(f"synth sweep: error: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, ConfigError) else 1
+    summary = sweep_dataset(args.dataset, args.out, plan, copy_gt=args.copy_gt, resume=args.resume,
+                            workers=args.workers, progress=not args.no_progress, source=source)
     print(summary)
     return 0

@@ -184,6 +184,37 @@ def _die_with_parent() -> None:
             pass
 
 
+def terminate_pool(pool) -> None:
+    """Stop a ``ProcessPoolExecutor`` now: queued work is dropped and the worker processes are
+    terminated (SIGTERM, then SIGKILL after 2 s), without waiting for the samples they are
+    rendering. Used on Ctrl-C and on errors, where ``shutdown(wait=True)`` would wait for every
+    render in flight (and for the ones already handed to the workers) to finish, tens of
+    seconds for a large sample. A half-written sample stays a ``.tmp-*`` folder, which
+    ``--resume`` removes."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    if terminate is not None:
+        try:
+            terminate()
+        except (RuntimeError, ValueError):
+            pass
+    for proc in procs:
+        try:
+            proc.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+    deadline = time.monotonic() + 2.0
+    for proc in procs:
+        try:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+        except (OSError, ValueError, AttributeError, AssertionError):
+            pass
+
+
 def _pool_task(cfg, samples_dir: str, unit: WorkUnit, retries: int) -> SampleOutcome:
     return run_unit(cfg, samples_dir, unit, retries)
 
@@ -228,6 +259,7 @@ def local_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: Executor
 
     pool = new_pool()
     pending: dict[Any, WorkUnit] = {}
+    finished = False
     try:
         while queue or pending:
             while queue and len(pending) < 2 * workers:
@@ -250,10 +282,13 @@ def local_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: Executor
                 for fut, unit in pending.items():
                     queue.append(unit)
                 pending.clear()
-                pool.shutdown(wait=False, cancel_futures=True)
+                terminate_pool(pool)
                 pool = new_pool()
+        finished = True
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        # Ctrl-C, a fatal outcome (the driver closes this generator) or an error: stop the workers
+        # now instead of waiting for every render in flight
+        pool.shutdown(wait=True) if finished else terminate_pool(pool)
 
 
 @EXECUTORS.register("ray")

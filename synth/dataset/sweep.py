@@ -120,7 +120,7 @@ REFUSED_SECTIONS: dict[str, str] = {
 }
 
 #: export keys a sweep may change (the others shape the source dataset, not the images).
-SWEEPABLE_EXPORT_KEYS = ("write_raw", "write_ppn")
+SWEEPABLE_EXPORT_KEYS = ("write_raw", "write_ppn", "ppn_exr_precision")
 
 Path_ = tuple[str, ...]
 
@@ -387,13 +387,10 @@ GRID_SETTINGS = ("mode", "random", "seed")
 
 def load_grid(path: str | Path) -> tuple[list[SweepAxis], dict[str, Any]]:
     """Read a grid file: (axes, settings with ``mode`` / ``random`` / ``seed`` when present)."""
+    from synth.io.text import read_yaml_file
+
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"cannot read grid {str(p)!r}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    data = read_yaml_file(p, "sweep grid YAML")
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"{p}: a grid file is a mapping of sweep keys to lists of values (see `synth sweep --help`)")
     settings = {k: data[k] for k in GRID_SETTINGS if k in data}
@@ -518,25 +515,32 @@ class SourceDataset:
     samples: dict[int, Path]
 
 
-def open_source(root: str | Path) -> SourceDataset:
+def open_source(root: str | Path, verify: bool = False) -> SourceDataset:
     """Open a dataset written by ``synth generate`` (or by a sweep) and check it can be swept.
+
+    With ``verify`` (what ``synth sweep`` and :func:`sweep_dataset` ask for) every file a
+    variant reads or links (all but the images it writes anew) is first re-checked as ``synth
+    check`` does (:func:`synth.dataset.verify.check_sample`: present, decodable, consistent), so
+    that a damaged GT file is refused here instead of being linked into every variant.
 
     Raises
     ------
     ConfigError
         Not a dataset, no samples, or samples without linear passes
-        (``export.write_linear_passes=false``).
+        (``export.write_linear_passes=false``); :class:`~synth.errors.InputFileError` for an
+        unreadable ``dataset.json`` or a damaged sample.
     """
     from synth.dataset.writer import existing_samples
+    from synth.io.text import read_json_mapping, require_key
 
     root = Path(root)
     ds = root / "dataset.json"
-    if not ds.is_file():
+    if not root.is_dir():
+        raise ConfigError(f"{root}: not a folder (expected a dataset written by `synth generate`)")
+    if not ds.exists():
         raise ConfigError(f"{root}: not a synth dataset (no dataset.json); make one with `synth generate`")
-    try:
-        cfg = config_from_dict(json.loads(ds.read_text(encoding="utf-8"))["config"], str(ds))
-    except (json.JSONDecodeError, KeyError) as exc:
-        raise ConfigError(f"{ds}: unreadable ({exc})") from None
+    info = read_json_mapping(ds, "synth dataset.json")
+    cfg = config_from_dict(require_key(info, ds, "config"), str(ds))
     samples = existing_samples(root)
     if not samples:
         raise ConfigError(f"{root}: the dataset has no complete samples to sweep")
@@ -550,6 +554,18 @@ def open_source(root: str | Path) -> SourceDataset:
         missing = [f"{k}{i}.exr" for k in ("proj", "amb") for i in (0, 1) if not (folder / f"{k}{i}.exr").is_file()]
         if missing:
             raise ConfigError(f"{folder}: linear passes {missing} are missing, so this sample cannot be swept")
+    if verify:
+        from synth.dataset.verify import check_sample
+        from synth.errors import InputFileError
+
+        export = config_to_dict(cfg)["export"]
+        rewritten = frozenset(image_file_names() - {"meta.json"})
+        for index, folder in sorted(samples.items()):
+            problems = check_sample(folder, export, skip=rewritten)
+            if problems:
+                more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+                raise InputFileError(f"{folder}: the source sample is damaged: {problems[0]}{more}; nothing was "
+                                     f"written (run `synth check {root}` for the full list)")
     return SourceDataset(root, cfg, samples)
 
 
@@ -567,16 +583,19 @@ class SampleInputs:
     disparity_px: np.ndarray  # left GT disparity (for the rectification's vertical residual)
     nonoccluded: np.ndarray
     primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # projector pass per primary
+    depths: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # GT z-depth (defocus: depth)
 
 
 def read_sample_inputs(folder: Path) -> SampleInputs:
     """The linear passes (float32 [H, W, 3], photons s^-1 m^-2 sr^-1), seed and ambient
     illuminant of one sample folder."""
-    from synth.io import read_pfm, read_png
+    from synth.io import read_exr, read_pfm, read_png
     from synth.io.passes import read_pass
     from synth.scene.spec import load_scene
 
-    meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
+    from synth.io.text import read_json_mapping
+
+    meta = read_json_mapping(folder / "meta.json", "sample meta.json")
     spec = load_scene(folder / "scene.yaml")
     passes = {(k, i): read_pass(folder / f"{k}{i}.exr") for k in ("proj", "amb") for i in (0, 1)}
     return SampleInputs(
@@ -584,6 +603,7 @@ def read_sample_inputs(folder: Path) -> SampleInputs:
         (passes["proj", 0].total, passes["proj", 1].total), (passes["amb", 0].total, passes["amb", 1].total),
         read_pfm(folder / "disp0.pfm"), read_png(folder / "mask0nocc.png") > 127,
         (passes["proj", 0].primaries, passes["proj", 1].primaries),
+        tuple(read_exr(folder / f"depth{i}.exr")["Z"] for i in (0, 1)),
     )
 
 
@@ -618,7 +638,8 @@ def develop_variant_sample(
     ctx = context_for(cfg)
     illum = resolve_illuminant(cfg.camera.wb_illuminant, inputs.illuminant_ambient, ctx.projector_white)
     setups = ctx.camera_setups()
-    images = develop_pair(inputs.projector, inputs.ambient, setups, cfg.ppn, illum, inputs.seed, inputs.primaries)
+    images = develop_pair(inputs.projector, inputs.ambient, setups, cfg.ppn, illum, inputs.seed, inputs.primaries,
+                          inputs.depths)
     t1 = time.perf_counter()
     final = samples_dir / sample_name(inputs.index)
     tmp = samples_dir / f".tmp-{final.name}-{os.getpid()}"
@@ -626,7 +647,7 @@ def develop_variant_sample(
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
-        write_images(tmp, images, cfg.export.write_raw, cfg.export.write_ppn)
+        write_images(tmp, images, cfg.export.write_raw, cfg.export.write_ppn, cfg.export.ppn_exr_precision == "half")
         t2 = time.perf_counter()
         skip = image_file_names()
         for src in sorted(inputs.folder.iterdir()):
@@ -691,12 +712,19 @@ def _sweep_record(source: SourceDataset, plan: SweepPlan, variants: Sequence[Var
 
 def prepare_sweep_output(out: Path, record: dict[str, Any], resume: bool) -> None:
     """Create the sweep folder (or re-open it with ``resume`` when it holds the same plan)."""
-    out.mkdir(parents=True, exist_ok=True)
+    from synth.io.atomic import make_parents
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is a file, expected a sweep folder")
     sj = out / SWEEP_JSON
-    if sj.exists():
+    if not out.exists():
+        make_parents(out, "--out", out)
+    elif sj.exists():
         if not resume:
             raise SweepError(f"{out} already holds a sweep; use --resume to finish it or choose another --out")
-        old = json.loads(sj.read_text(encoding="utf-8"))
+        from synth.io.text import read_json_mapping
+
+        old = read_json_mapping(sj, "sweep.json")
         keys = ("source", "mode", "random", "seed", "axes", "variants")
         if any(old.get(k) != json.loads(json.dumps(record[k])) for k in keys):
             raise SweepError(f"{out} holds another sweep (other source or parameters); --resume needs the same plan")
@@ -744,6 +772,7 @@ def sweep_dataset(
     resume: bool = False,
     workers: int = 1,
     progress: bool = True,
+    source: SourceDataset | None = None,
 ) -> SweepSummary:
     """Develop every sample of ``source_dir`` for every variant of ``plan`` into ``out_dir``.
 
@@ -758,6 +787,8 @@ def sweep_dataset(
         Finish an interrupted sweep in ``out_dir`` (same plan); complete variant samples are kept.
     workers
         Processes; 1 = in this process. Each worker takes whole source samples.
+    source
+        The already opened (and checked) source, to skip opening it again.
     """
     from tqdm import tqdm
 
@@ -765,7 +796,8 @@ def sweep_dataset(
 
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
-    source = open_source(source_dir)
+    if source is None or Path(source.root) != Path(source_dir):
+        source = open_source(source_dir, verify=True)  # every source sample checked before anything is written
     variants = plan_variants(source.config, plan)  # validates every variant up front
     out = Path(out_dir)
     prepare_sweep_output(out, _sweep_record(source, plan, variants), resume)
@@ -795,10 +827,17 @@ def sweep_dataset(
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            from synth.dataset.executors import terminate_pool
+
+            ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+            finished = False
+            try:
                 futures = [ex.submit(_sweep_one_sample, folder, jobs, copy_gt) for folder, jobs in work]
                 for fut in as_completed(futures):
                     bar.update(fut.result())
+                finished = True
+            finally:  # on an error or Ctrl-C, stop the workers now (the done variant samples stay)
+                ex.shutdown(wait=True) if finished else terminate_pool(ex)
     elapsed = time.perf_counter() - t0
     for v in variants:
         rebuild_manifest(out / v.name, v.config)

@@ -47,9 +47,9 @@ import synth
 from synth.camera.isp import ProjectorWhite
 from synth.camera.pipeline import CameraImages, CameraSetup, develop_pair, resolve_illuminant
 from synth.config import GenerateConfig, config_to_dict, save_config
-from synth.errors import ConfigError, SynthError
+from synth.errors import ConfigError, InputFileError, SynthError
 from synth.render.ground_truth import check_left_disparity, require_passed
-from synth.io.passes import stored_passes, write_pass
+from synth.io.passes import primary_channel_shares, stored_passes, write_pass
 from synth.io import (
     write_calib,
     write_exr,
@@ -163,12 +163,15 @@ def sample_name(index: int) -> str:
 
 def split_of(dataset_seed: int, index: int, ratios: tuple[int, int, int] = (6, 2, 2)) -> str:
     """Split of a sample: exactly ``ratios`` in every block of ``sum(ratios)`` consecutive
-    indices (a seeded permutation per block), so the split of a sample never depends on N."""
+    indices, so the split of a sample never depends on N. Within a block, the first indices
+    take one sample of every split with a non-zero ratio (in a seeded order), the rest follow
+    in a seeded order: a dataset of as few samples as there are splits has none empty."""
     block = sum(ratios)
-    perm = np.random.default_rng(np.random.SeedSequence([int(dataset_seed), 7, index // block])).permutation(block)
-    pos = int(perm[index % block])
-    bounds = np.cumsum(ratios)
-    return SPLITS[int(np.searchsorted(bounds, pos, side="right"))]
+    rng = np.random.default_rng(np.random.SeedSequence([int(dataset_seed), 7, index // block]))
+    head = [k for k, r in enumerate(ratios) if r > 0]
+    rest = [k for k, r in enumerate(ratios) for _ in range(r - 1 if r > 0 else 0)]
+    order = [head[i] for i in rng.permutation(len(head))] + [rest[i] for i in rng.permutation(len(rest))]
+    return SPLITS[order[index % block]]
 
 
 @dataclass(frozen=True)
@@ -205,6 +208,17 @@ class GenerationContext:
         gain = self.cfg.rig.projector.response.gain
         return ProjectorWhite(self.cfg.rig.projector.spds,
                               tuple(float(p) * float(g) for p, g in zip(self.rig.projector.power_w, gain)))
+
+    @functools.cached_property
+    def primary_channel_shares(self) -> np.ndarray:
+        """``w_ck`` [3, 3] of :func:`synth.io.passes.primary_channel_shares` for this rig's spectra."""
+        from synth.render.compile import qe_bands
+
+        return primary_channel_shares(qe_bands(self.spectra), self.spectra.projector_spd, self.spectra.wavelength_nm)
+
+    def pass_split(self) -> dict:
+        """The keyword arguments of the projector pass's primary split (``export.primary_split``)."""
+        return {"split": self.cfg.export.primary_split, "channel_shares": self.primary_channel_shares}
 
     @functools.cached_property
     def projector_image(self) -> np.ndarray:
@@ -310,9 +324,9 @@ def write_sample_files(
             write_exr(folder / f"normal{i}.exr", {"normal": gt.normal.astype(np.float32)})
         if ex.write_linear_passes:
             prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
-            write_pass(folder / f"proj{i}.exr", rendered.projector[i], prim, ex.pass_encoding)
+            write_pass(folder / f"proj{i}.exr", rendered.projector[i], prim, ex.pass_encoding, **ctx.pass_split())
             write_pass(folder / f"amb{i}.exr", rendered.ambient[i], None, ex.pass_encoding)
-    write_images(folder, images, ex.write_raw, ex.write_ppn)
+    write_images(folder, images, ex.write_raw, ex.write_ppn, ex.ppn_exr_precision == "half")
     vmin, vmax = _disparity_bounds(rendered.gt[0].disparity_px)
     write_calib(
         folder / "calib.txt",
@@ -328,7 +342,8 @@ def write_sample_files(
     save_scene(spec, folder / "scene.yaml")
 
 
-def write_images(folder: Path, images: tuple[CameraImages, CameraImages], write_raw: bool, write_ppn: bool) -> None:
+def write_images(folder: Path, images: tuple[CameraImages, CameraImages], write_raw: bool, write_ppn: bool,
+                 ppn_half: bool = True) -> None:
     """The files that depend on the sensor/ISP/PPN parameters (what a sweep rewrites).
 
     The encoders (OpenCV's PNG, OpenEXR's ZIP) release the GIL, so the files are written by a
@@ -342,7 +357,8 @@ def write_images(folder: Path, images: tuple[CameraImages, CameraImages], write_
             jobs.append((write_png_u16, folder / f"raw{i}.png", im.raw_u16))
         if write_ppn:
             jobs.append((write_png_u8, folder / f"ppn{i}.png", im.ppn_u8))
-            jobs.append((write_exr, folder / f"ppn{i}.exr", {"phase": im.ppn.phase_rad, "modulation": im.ppn.modulation}))
+            jobs.append((functools.partial(write_exr, half=ppn_half), folder / f"ppn{i}.exr",
+                         {"phase": im.ppn.phase_rad, "modulation": im.ppn.modulation}))
     with ThreadPoolExecutor(max_workers=min(4, len(jobs))) as pool:
         for fut in [pool.submit(fn, path, data) for fn, path, data in jobs]:
             fut.result()  # re-raise the first failure
@@ -401,11 +417,12 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int):
     proj, amb = [], []
     for i in range(2):
         prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
-        proj.append(stored_passes(rendered.projector[i], prim, ex.pass_encoding))
+        proj.append(stored_passes(rendered.projector[i], prim, ex.pass_encoding, **ctx.pass_split()))
         amb.append(stored_passes(rendered.ambient[i], None, ex.pass_encoding))
     illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
-                          ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries))
+                          ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries),
+                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m))
     rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
     return rendered, check, images
 
@@ -548,28 +565,39 @@ def clean_partial(out_dir: Path) -> list[str]:
     return removed
 
 
-def prepare_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> None:
-    """Create (or, with ``resume``, re-open) a dataset folder; refuses a different config."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+def check_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> int:
+    """What :func:`prepare_output` refuses, checked without writing anything (``--dry-run``
+    runs it too); returns the number of complete samples already in ``out_dir``."""
+    from synth.io.text import read_json_mapping
+
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"--out {out_dir} is a file, not a dataset folder; choose another --out")
     ds = out_dir / "dataset.json"
-    cfg_dict = config_to_dict(cfg)
-    if ds.exists():
-        try:
-            old = json.loads(ds.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise DatasetError(f"{ds} cannot be read ({exc}); it is not a usable dataset folder") from None
+    if ds.exists() or ds.is_symlink():
+        old = read_json_mapping(ds, "synth dataset.json")
         if not resume:
             raise DatasetError(f"{out_dir} already holds a dataset; use --resume to finish it or choose another --out")
-        if old.get("config") != cfg_dict:
-            raise DatasetError(f"{out_dir} was generated with another config; --resume needs the same config and seed")
-    elif any(out_dir.iterdir()) and not resume:
+        if old.get("config") != config_to_dict(cfg):
+            theirs = old.get("config") if isinstance(old.get("config"), dict) else {}
+            diff = sorted(k for k, v in config_to_dict(cfg).items() if theirs.get(k) != v)
+            raise DatasetError(f"{out_dir} was generated with another config (sections {diff} differ); --resume "
+                               f"needs the same config and seed: leave out --config to use {out_dir / 'config.yaml'}")
+    elif out_dir.is_dir() and any(out_dir.iterdir()) and not resume:
         raise DatasetError(f"{out_dir} is not empty and holds no dataset; choose an empty or new --out")
+    return len(existing_samples(out_dir))
+
+
+def prepare_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> None:
+    """Create (or, with ``resume``, re-open) a dataset folder; refuses a different config."""
+    check_output(out_dir, cfg, resume)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ds = out_dir / "dataset.json"
     (out_dir / SAMPLES_DIR).mkdir(exist_ok=True)
     if not ds.exists() or not (out_dir / "config.yaml").exists():
         # config.yaml first: dataset.json (written atomically) marks a dataset folder as complete
         save_config(cfg, out_dir / "config.yaml")
     if not ds.exists():
-        write_json(ds, {"format_version": FORMAT_VERSION, "synth_version": synth.__version__, "config": cfg_dict,
+        write_json(ds, {"format_version": FORMAT_VERSION, "synth_version": synth.__version__, "config": config_to_dict(cfg),
                         "sample_files": SAMPLE_FILES})
 
 
@@ -581,9 +609,17 @@ def rebuild_manifest(out_dir: Path, cfg: GenerateConfig) -> dict[str, Any]:
     """Manifest and split lists from the complete sample folders on disk."""
     records = []
     splits: dict[str, list[str]] = {s: [] for s in SPLITS}
+    from synth.io.text import read_json_mapping
+
     for index, folder in sorted(existing_samples(out_dir).items()):
-        meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
-        rec = record_of(folder, meta)
+        hint = f"remove {folder} and rerun `synth generate --resume` to render it again"
+        try:
+            meta = read_json_mapping(folder / "meta.json", "sample meta.json")
+            rec = record_of(folder, meta)
+        except InputFileError as exc:
+            raise InputFileError(f"{exc}; {hint}") from None
+        except (KeyError, TypeError, IndexError) as exc:
+            raise InputFileError(f"{folder / 'meta.json'}: incomplete (no {exc}); {hint}") from None
         rec["split"] = split_of(cfg.seed, index, cfg.export.split_ratios)
         records.append(rec)
         rel = f"{SAMPLES_DIR}/{folder.name}"

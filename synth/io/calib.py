@@ -37,6 +37,9 @@ from typing import Any, Final
 import numpy as np
 import numpy.typing as npt
 
+from synth.errors import InputFileError
+from synth.io.text import read_text_file
+
 __all__ = ["read_calib", "write_calib"]
 
 _INT_KEYS: Final[frozenset[str]] = frozenset({"width", "height", "ndisp", "isint"})
@@ -182,13 +185,14 @@ def read_calib(path: str | os.PathLike[str]) -> dict[str, Any]:
 
     Raises
     ------
-    ValueError
-        For a line that is not ``key=value``, a value that does not parse, a duplicate key or
+    InputFileError
+        (a ``ValueError``) For a missing, unreadable, non-UTF-8 or empty file, a line that is not ``key=value``, a value that does not parse, a duplicate key or
         a missing required key; the message names the file and line.
     """
     name = os.fspath(path)
-    with open(path, encoding="ascii") as f:
-        text = f.read()
+    text = read_text_file(path, "Middlebury calib.txt")
+    if not text.strip():
+        raise InputFileError(f"{name}: empty file, expected a Middlebury calib.txt")
     out: dict[str, Any] = {}
     seen: set[str] = set()
     for lineno, raw in enumerate(text.splitlines(), start=1):
@@ -198,33 +202,37 @@ def read_calib(path: str | os.PathLike[str]) -> dict[str, Any]:
         key, eq, value = line.partition("=")
         key, value = key.strip(), value.strip()
         if not eq or not key:
-            raise ValueError(f"{name}:{lineno}: expected 'key=value', got {raw!r}")
+            raise InputFileError(f"{name}:{lineno}: expected 'key=value', got {raw!r}")
         if key in seen:
-            raise ValueError(f"{name}:{lineno}: duplicate key {key!r}")
+            raise InputFileError(f"{name}:{lineno}: duplicate key {key!r}")
         seen.add(key)
         where = f"{name}:{lineno}: {key}"
         if key in ("cam0", "cam1"):
             m = _MATRIX_RE.match(value)
             if m is None:
-                raise ValueError(
+                raise InputFileError(
                     f"{where}: expected a 3x3 matrix '[a b c; d e f; g h i]', got {value!r}"
                 )
             entries = [float(g) for g in m.groups()]
+            if not all(math.isfinite(e) for e in entries):
+                raise InputFileError(f"{where}: matrix entries must be finite, got {value!r}")
             out["K0" if key == "cam0" else "K1"] = np.array(entries).reshape(3, 3)
         elif key in _INT_KEYS:
             try:
                 number = float(value)
             except ValueError:
-                raise ValueError(f"{where}: expected an integer, got {value!r}") from None
+                raise InputFileError(f"{where}: expected an integer, got {value!r}") from None
             if not number.is_integer():
-                raise ValueError(f"{where}: expected an integer, got {value!r}")
+                raise InputFileError(f"{where}: expected an integer, got {value!r}")
             out[key] = int(number)
         else:
             try:
                 out[key] = float(value)
             except ValueError:
-                raise ValueError(f"{where}: expected a number, got {value!r}") from None
+                raise InputFileError(f"{where}: expected a number, got {value!r}") from None
+            if not math.isfinite(out[key]):
+                raise InputFileError(f"{where}: expected a finite number, got {value!r}")
     missing = [k for k in _REQUIRED_KEYS if k not in seen]
     if missing:
-        raise ValueError(f"{name}: missing calib key(s) {missing}")
+        raise InputFileError(f"{name}: missing calib key(s) {missing}")
     return out

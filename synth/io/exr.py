@@ -24,6 +24,8 @@ import numpy as np
 import numpy.typing as npt
 import OpenEXR
 
+from synth.errors import InputFileError
+from synth.io.native_output import captured_native_output
 from synth.registry import Registry
 
 __all__ = ["EXR_COMPRESSIONS", "ExrCompression", "read_exr", "write_exr"]
@@ -160,10 +162,10 @@ def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
 
     Raises
     ------
-    FileNotFoundError
-        If there is no such file.
-    ValueError
-        If the file is not an OpenEXR file; the message names it.
+    InputFileError
+        (a ``ValueError``) If the path is missing, a folder or unreadable, or the file is empty,
+        not an OpenEXR file, truncated or corrupt; the message names it (and OpenEXR's reason,
+        which the library would otherwise print on the terminal).
 
     Notes
     -----
@@ -171,14 +173,29 @@ def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     reads back as one ``"RGBA"`` layer. Avoid single-letter names ``R, G, B, A`` for scalars.
     """
     name = os.fspath(path)
+    if os.path.isdir(name):
+        raise InputFileError(f"{name}: is a folder, expected an OpenEXR file")
     if not os.path.isfile(name):
-        raise FileNotFoundError(f"read_exr: no such file {name!r}")
-    if not OpenEXR.isOpenExrFile(name):
-        raise ValueError(f"{name}: not an OpenEXR file")
-    flat = {
-        ch_name: np.array(ch.pixels)
-        for ch_name, ch in OpenEXR.File(name, separate_channels=True).channels().items()
-    }
+        raise InputFileError(f"{name}: no such OpenEXR file")
+    try:
+        size = os.path.getsize(name)
+        readable = OpenEXR.isOpenExrFile(name)
+    except OSError as exc:
+        raise InputFileError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    if size == 0:
+        raise InputFileError(f"{name}: empty file, expected an OpenEXR file")
+    if not readable:
+        raise InputFileError(f"{name}: not an OpenEXR file")
+    try:
+        with captured_native_output() as native:
+            flat = {
+                ch_name: np.array(ch.pixels)
+                for ch_name, ch in OpenEXR.File(name, separate_channels=True).channels().items()
+            }
+    except (ValueError, RuntimeError, OSError, TypeError) as exc:
+        lines = [ln for ln in native.text.splitlines() if "EXR_ERR" in ln] or [native.first_line() or str(exc)]
+        why = " ".join(lines[-1].split()).removeprefix(f"{name}: ")[:200]
+        raise InputFileError(f"{name}: truncated or corrupt OpenEXR file ({why})") from None
     # Group p.R/p.G/p.B[/p.A] (and bare R/G/B[/A]) back into one [H, W, C] layer.
     prefixes: dict[str, set[str]] = {}
     for ch_name in flat:
@@ -199,7 +216,7 @@ def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     for ch_name, arr in flat.items():
         if ch_name not in used:
             if ch_name in layers:
-                raise ValueError(
+                raise InputFileError(
                     f"{name}: channel {ch_name!r} clashes with a grouped layer of the same name"
                 )
             layers[ch_name] = arr

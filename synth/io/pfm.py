@@ -26,6 +26,9 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from synth.errors import InputFileError
+from synth.io.text import read_bytes_file
+
 __all__ = ["read_pfm", "write_pfm"]
 
 _MAGIC_CHANNELS: Final[dict[bytes, int]] = {b"Pf": 1, b"PF": 3}
@@ -109,7 +112,7 @@ def _next_token(buf: bytes, pos: int, path: str, what: str) -> tuple[bytes, int]
     while pos < n and buf[pos] not in _WHITESPACE:
         pos += 1
     if start == pos:
-        raise ValueError(f"{path}: malformed PFM header: missing {what}")
+        raise InputFileError(f"{path}: malformed PFM header: missing {what}")
     return buf[start:pos], pos
 
 
@@ -133,16 +136,18 @@ def read_pfm(path: str | os.PathLike[str]) -> npt.NDArray[np.float32]:
 
     Raises
     ------
-    ValueError
-        If the header is malformed or the sample count does not match ``W * H * channels``;
+    InputFileError
+        (a ``ValueError``) If the path is missing, a folder or unreadable, the file is empty,
+        the header is malformed or the sample count does not match ``W * H * channels``;
         the message names the file.
     """
     name = os.fspath(path)
-    with open(path, "rb") as f:
-        buf = f.read()
+    buf = read_bytes_file(path, "PFM file")
+    if not buf:
+        raise InputFileError(f"{name}: empty file, expected a PFM file")
     magic, pos = _next_token(buf, 0, name, "the 'Pf'/'PF' identifier")
     if magic not in _MAGIC_CHANNELS:
-        raise ValueError(
+        raise InputFileError(
             f"{name}: not a PFM file: identifier {magic[:16]!r}, expected b'Pf' or b'PF'"
         )
     channels = _MAGIC_CHANNELS[magic]
@@ -150,7 +155,7 @@ def read_pfm(path: str | os.PathLike[str]) -> npt.NDArray[np.float32]:
     for what in ("width", "height"):
         tok, pos = _next_token(buf, pos, name, what)
         if not tok.isdigit() or int(tok) == 0:
-            raise ValueError(
+            raise InputFileError(
                 f"{name}: malformed PFM header: {what} {tok[:32]!r} is not a positive integer"
             )
         fields.append(int(tok))
@@ -159,23 +164,23 @@ def read_pfm(path: str | os.PathLike[str]) -> npt.NDArray[np.float32]:
     try:
         scale = float(tok)
     except ValueError:
-        raise ValueError(
+        raise InputFileError(
             f"{name}: malformed PFM header: scale {tok[:32]!r} is not a number"
         ) from None
     if scale == 0.0 or not math.isfinite(scale):
-        raise ValueError(
+        raise InputFileError(
             f"{name}: malformed PFM header: "
             f"scale {tok.decode('ascii', 'replace')} must be non-zero and finite"
         )
     # Exactly one whitespace byte separates the scale from the binary samples.
     if pos >= len(buf) or buf[pos] not in _WHITESPACE:
-        raise ValueError(f"{name}: malformed PFM header: no whitespace after the scale")
+        raise InputFileError(f"{name}: malformed PFM header: no whitespace after the scale")
     pos += 1
     dtype = np.dtype("<f4" if scale < 0 else ">f4")
     expected = width * height * channels * dtype.itemsize
     got = len(buf) - pos
     if got != expected:
-        raise ValueError(
+        raise InputFileError(
             f"{name}: PFM data is {got} bytes, expected {expected} "
             f"for {width}x{height}x{channels} float32"
         )

@@ -21,8 +21,13 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from synth.errors import InputFileError
+from synth.io.native_output import captured_native_output
+from synth.io.text import read_bytes_file
+
 __all__ = [
     "PNG_COMPRESSION_LEVEL",
+    "check_png_complete",
     "read_png",
     "write_mask_png",
     "write_png_u16",
@@ -32,6 +37,8 @@ __all__ = [
 #: zlib level for every PNG we write (0-9); fixed so output bytes are reproducible.
 PNG_COMPRESSION_LEVEL: Final[int] = 3
 _PNG_SIGNATURE: Final[bytes] = b"\x89PNG\r\n\x1a\n"
+#: The last 12 bytes of every complete PNG: a zero-length IEND chunk and its CRC.
+_PNG_IEND: Final[bytes] = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 
 
 def _encode(path: str | os.PathLike[str], image: np.ndarray) -> None:
@@ -152,22 +159,55 @@ def read_png(path: str | os.PathLike[str]) -> np.ndarray:
 
     Raises
     ------
-    FileNotFoundError
-        If there is no such file.
-    ValueError
-        If the file is not a PNG or cannot be decoded; the message names it.
+    InputFileError
+        (a ``ValueError``) If the path is missing, a folder or unreadable, or the file is empty,
+        not a PNG, truncated or corrupt; the message names it (and libpng's reason).
     """
     name = os.fspath(path)
-    with open(path, "rb") as f:
-        data = f.read()
+    data = read_bytes_file(path, "PNG file")
+    if not data:
+        raise InputFileError(f"{name}: empty file, expected a PNG file")
     if not data.startswith(_PNG_SIGNATURE):
-        raise ValueError(f"{name}: not a PNG file (bad signature {data[:8]!r})")
-    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        raise InputFileError(f"{name}: not a PNG file (bad signature {data[:8]!r})")
+    with captured_native_output(pass_on=False) as native:
+        img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise ValueError(f"{name}: OpenCV could not decode this PNG")
+        why = native.first_line()
+        raise InputFileError(f"{name}: truncated or corrupt PNG, OpenCV could not decode it" + (f" ({why})" if why else ""))
     if img.ndim == 3:
         if img.shape[2] == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         elif img.shape[2] == 4:
             img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
     return np.ascontiguousarray(img)
+
+
+def check_png_complete(path: str | os.PathLike[str]) -> None:
+    """Cheap check, without decoding, that ``path`` is a whole PNG: the signature at the start
+    and the IEND chunk at the end (what a truncated or half-copied file lacks).
+
+    Raises
+    ------
+    InputFileError
+        Missing, a folder, unreadable, empty, not a PNG, or truncated; the message names it.
+    """
+    name = os.fspath(path)
+    if os.path.isdir(name):
+        raise InputFileError(f"{name}: is a folder, expected a PNG file")
+    try:
+        with open(name, "rb") as f:
+            head = f.read(8)
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - len(_PNG_IEND)))
+            tail = f.read()
+    except FileNotFoundError:
+        raise InputFileError(f"{name}: no such PNG file") from None
+    except OSError as exc:
+        raise InputFileError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    if size == 0:
+        raise InputFileError(f"{name}: empty file, expected a PNG file")
+    if head != _PNG_SIGNATURE:
+        raise InputFileError(f"{name}: not a PNG file (bad signature {head!r})")
+    if tail != _PNG_IEND:
+        raise InputFileError(f"{name}: truncated PNG (no IEND chunk at its end)")

@@ -76,10 +76,18 @@ class SpectralInputs:
 
 
 def _spectrum_dict(wavelength_nm: np.ndarray, values: np.ndarray) -> dict[str, Any]:
+    """A Mitsuba spectrum: ``regular`` on a uniform grid (evaluated by index, not by a binary
+    search: film bands are evaluated per band and per wavelength sample, and a 10-band
+    ``specfilm`` renders 2x faster so), ``irregular`` otherwise; both interpolate linearly."""
+    wl = np.asarray(wavelength_nm, dtype=np.float64)
+    values_s = ", ".join(f"{max(float(v), 0.0):.9g}" for v in values)
+    step = np.diff(wl)
+    if wl.size >= 2 and np.allclose(step, step[0], rtol=0, atol=1e-9 * abs(step[0])):
+        return {"type": "regular", "wavelength_min": float(wl[0]), "wavelength_max": float(wl[-1]), "values": values_s}
     return {
         "type": "irregular",
         "wavelengths": ", ".join(f"{w:.6g}" for w in wavelength_nm),
-        "values": ", ".join(f"{max(float(v), 0.0):.9g}" for v in values),
+        "values": values_s,
     }
 
 
@@ -115,6 +123,9 @@ class RadianceRender:
     band: np.ndarray
     primary: int | None
     to_camera_rgb: tuple | np.ndarray
+    #: per film band, the projector primary whose light it carries (-1: none), when one render
+    #: lights every primary (``primary`` None); None: all bands carry ``primary``'s light
+    band_primaries: tuple[int, ...] | None = None
 
     def film_bands(self) -> np.ndarray:
         """``[N, nb]``."""
@@ -161,6 +172,85 @@ def _projector_primary(spectra: SpectralInputs) -> list[RadianceRender]:
     return out
 
 
+def primary_partition(spectra: SpectralInputs) -> np.ndarray:
+    """int [N]: which primary owns each wavelength of the grid (the largest of the SPDs, each
+    integrating to 1), -1 where no primary emits (below 1e-9 of the peaks)."""
+    s = spectra.projector_spd
+    own = np.argmax(s, axis=1)
+    own[s.max(axis=1) < 1e-9 * float(s.max())] = -1
+    return own
+
+
+#: Wavelengths (nm) of the empty film band that takes a quarter of the wavelength samples in the
+#: ``joint`` method (no light of the default LEDs there)
+JOINT_DUMMY_BAND_NM = (360.0, 395.0)
+
+
+@PROJECTOR_SPECTRAL_METHODS.register("joint")
+def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
+    """One render for all primaries and channels: a 10-band film, bands (k, c) =
+    ``SPD_k/max · QE_c·λ/λ_ref`` on the wavelengths primary k owns (:func:`primary_partition`, so
+    the primaries do not mix: 0.2 % of a primary's light at most lies outside its own range and is
+    dropped) scaled so that each primary's bands hold a quarter of the film's sensitivity, plus an
+    empty band (:data:`JOINT_DUMMY_BAND_NM`) holding the fourth quarter. Mitsuba's ``specfilm``
+    samples the four wavelengths of each ray stratified from the film's summed sensitivity, so
+    every ray takes exactly one wavelength in each primary's line: no primary is ever missed or
+    doubled, and the render costs a third of ``primary``'s."""
+    q = qe_bands(spectra)
+    own = primary_partition(spectra)
+    wl = spectra.wavelength_nm
+    bands, rows, prim = [], [], []
+    for k in range(3):
+        shape, _ = normalised_support(spectra.projector_spd[:, k])
+        mine = shape * (own == k)
+        scale = 1.0 / _band_integral(spectra, mine * q.sum(axis=1))
+        for c in range(3):
+            bands.append(scale * mine * q[:, c])
+            rows.append([float(c == j) / scale for j in range(3)])
+            prim.append(k)
+    lo, hi = JOINT_DUMMY_BAND_NM
+    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
+    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
+        raise ValueError(f"the joint spectral method needs {lo}-{hi} nm free of projector light")
+    bands.append(dummy / _band_integral(spectra, dummy))
+    rows.append([0.0, 0.0, 0.0])
+    prim.append(-1)
+    return [RadianceRender(np.stack(bands, axis=1), None, np.asarray(rows), tuple(prim))]
+
+
+@PROJECTOR_SPECTRAL_METHODS.register("joint_factorised")
+def _projector_joint_factorised(spectra: SpectralInputs) -> list[RadianceRender]:
+    """One render for all primaries, a 4-band film: band k = ``SPD_k/max · Q̄`` on the
+    wavelengths primary k owns (``Q̄ = Σ_c QE_c·λ/λ_ref``), each holding a quarter of the film's
+    sensitivity like :func:`_projector_joint`, plus the empty band. Each ray's weight in band k
+    is then constant across the LED line: no spectral noise at speckle edges (in ``joint`` a
+    ray's channel weights follow QE_c across the line, and which wavelength meets which sub-pixel
+    position changes with the seed). Channel c gets ``w_ck`` of band k, as in ``factorised``:
+    exact where the reflectance is constant across each LED line, a second-order error in the
+    line width elsewhere."""
+    q = qe_bands(spectra)
+    qbar = q.sum(axis=1)
+    own = primary_partition(spectra)
+    wl = spectra.wavelength_nm
+    bands, rows, prim = [], [], []
+    for k in range(3):
+        shape, _ = normalised_support(spectra.projector_spd[:, k])
+        mine = shape * (own == k)
+        denom = _band_integral(spectra, mine * qbar)
+        w = [_band_integral(spectra, mine * q[:, c]) / denom for c in range(3)]
+        bands.append(mine * qbar / denom)
+        rows.append([x * denom for x in w])
+        prim.append(k)
+    lo, hi = JOINT_DUMMY_BAND_NM
+    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
+    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
+        raise ValueError(f"the joint_factorised spectral method needs {lo}-{hi} nm free of projector light")
+    bands.append(dummy / _band_integral(spectra, dummy))
+    rows.append([0.0, 0.0, 0.0])
+    prim.append(-1)
+    return [RadianceRender(np.stack(bands, axis=1), None, np.asarray(rows), tuple(prim))]
+
+
 @PROJECTOR_SPECTRAL_METHODS.register("factorised")
 def _projector_factorised(spectra: SpectralInputs) -> list[RadianceRender]:
     """Three renders (one per primary k), band ``SPD_k/max · Q̄`` with ``Q̄ = Σ_c QE_c·λ/λ_ref``;
@@ -179,14 +269,33 @@ def _projector_factorised(spectra: SpectralInputs) -> list[RadianceRender]:
     return out
 
 
-def ambient_renders(spectra: SpectralInputs, illuminant_shape: np.ndarray) -> list[RadianceRender]:
-    """Three renders (one per camera channel c), band ``S_illum/max · QE_c·λ/λ_ref``."""
+def ambient_renders(spectra: SpectralInputs, illuminant_shape: np.ndarray, method: str = "channel") -> list[RadianceRender]:
+    """The ambient pass's renders (``render.ambient_spectral``, :data:`AMBIENT_SPECTRAL_METHODS`)."""
+    return AMBIENT_SPECTRAL_METHODS.get_method(method, key="render.ambient_spectral")(spectra, illuminant_shape)
+
+
+#: How the ambient pass is split into renders (``render.ambient_spectral``).
+AMBIENT_SPECTRAL_METHODS: Registry = Registry("ambient spectral method")
+
+
+@AMBIENT_SPECTRAL_METHODS.register("joint")
+def _ambient_joint(spectra: SpectralInputs, illuminant_shape: np.ndarray) -> list[RadianceRender]:
+    """One render with a three-band film ``S_illum/max · QE_c·λ/λ_ref``: the channels share every
+    path; the illuminant is broad, so the per-wavelength channel weights vary smoothly."""
+    shape, _ = normalised_support(illuminant_shape)
+    return [RadianceRender(shape[:, None] * qe_bands(spectra), None, np.eye(3))]
+
+
+@AMBIENT_SPECTRAL_METHODS.register("channel")
+def _ambient_channel(spectra: SpectralInputs, illuminant_shape: np.ndarray) -> list[RadianceRender]:
+    """Three renders (one per camera channel c), band ``S_illum/max · QE_c·λ/λ_ref`` (round one)."""
     shape, _ = normalised_support(illuminant_shape)
     q = qe_bands(spectra)
     return [RadianceRender(shape * q[:, c], None, tuple(float(c == j) for j in range(3))) for c in range(3)]
 
 
-def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: SpectralInputs):
+def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: SpectralInputs, filter_mode: str = "nearest",
+                      partition: bool = False):
     """The projector's spectral texture (per-primary coefficients, see the module docstring; the
     lens's slide warps, :mod:`synth.render.projector`). ``pattern_rgb``: the emitted light of each
     primary relative to its full white, [H, W, 3] (:func:`synth.rig.projector.drive_to_emission`
@@ -196,16 +305,19 @@ def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: Spectral
     tex = mi.load_dict({"type": "synth_spectral_pattern"})
     proj = rig.projector
     coeffs = np.zeros_like(spectra.projector_spd)
+    own = primary_partition(spectra) if partition else None
     for k in range(3):
         spd = spectra.projector_spd[:, k]
         _, on = normalised_support(spd)
+        if own is not None:  # one render lights every primary: each emits on its own wavelengths only
+            on = own == k
         coeffs[:, k] = np.where(on, proj.power_w[k] * spd.max() / (math.pi * proj.image_plane_area_m2), 0.0)
     wl = spectra.wavelength_nm
     step = float(wl[1] - wl[0])
     if not np.allclose(np.diff(wl), step):
         raise ValueError("projector spectra must lie on a regular wavelength grid")
     warps = slide_warps(proj.optics, proj.width_px, proj.height_px, proj.fov_x_deg)
-    tex.configure(pattern_rgb, float(wl[0]), step, coeffs, warps)
+    tex.configure(pattern_rgb, float(wl[0]), step, coeffs, warps, filter_mode)
     return tex
 
 
@@ -217,9 +329,12 @@ def projector_dict(texture, rig: StereoRig) -> dict[str, Any]:
          "to_world": cv_camera_to_world(proj.centre_m)}
     if proj.optics is not None and proj.optics.thin_lens:
         thinlens_projector_class()
+        if proj.optics.defocus == "prefiltered":
+            step, n = proj.optics.defocus_levels(proj.fx_px)
+            texture.configure_defocus(step, n)
         d = {"type": "synth_thinlens_projector", "irradiance": texture, "fov": proj.fov_x_deg,
              "to_world": cv_camera_to_world(proj.centre_m), "aperture_radius": proj.optics.aperture_radius_m,
-             "focus_distance": float(proj.optics.focus_distance_m)}
+             "focus_distance": float(proj.optics.focus_distance_m), "defocus": proj.optics.defocus}
     return d
 
 
@@ -326,33 +441,46 @@ def radiance_camera_dict(cam, lens: CameraOpticsConfig | None) -> dict[str, Any]
     defocus; same pixel-to-direction mapping (``fov`` along x) either way."""
     common = {"type": "perspective", "fov": cam.fov_x_deg, "fov_axis": "x", "to_world": cv_camera_to_world(cam.centre_m),
               "near_clip": 0.01, "far_clip": 100.0}
-    if lens is not None and lens.thin_lens:
+    if lens is not None and lens.renders_defocus:
         common.update({"type": "thinlens", "aperture_radius": aperture_radius_m(cam.focal_length_mm, lens.f_number),
                        "focus_distance": float(lens.focus_distance_m)})
     return common
 
 
 def sensor_dicts(rig: StereoRig, spectra: SpectralInputs, renders: list[RadianceRender], spp: int, sampler: str,
-                 lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None) -> list[dict]:
+                 lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None,
+                 crop_px: tuple[int, int, int, int] | None = None) -> list[dict]:
     """Per camera: one radiance sensor per render (one-band ``specfilm``, box filter; a thin lens
     when the camera's lens model says so, :func:`radiance_camera_dict`), then a GT sensor
     (always a pinhole, ``hdrfilm``, box filter, non-jittered stratified sampler at 1 spp: one ray
     through each pixel centre, the ideal rectified geometry). Index of render j of camera i:
-    ``i*(len(renders)+1) + j``; GT last."""
+    ``i*(len(renders)+1) + j``; GT last. ``crop_px`` ``(x0, y0, width, height)``: the radiance
+    films render that window of the image only."""
     out = []
+    crop = {} if crop_px is None else {"crop_offset_x": int(crop_px[0]), "crop_offset_y": int(crop_px[1]),
+                                       "crop_width": int(crop_px[2]), "crop_height": int(crop_px[3])}
     for i, cam in enumerate(rig.cameras):
         common = radiance_camera_dict(cam, None)
         radiance = radiance_camera_dict(cam, None if lenses is None else lenses[i])
         for j, r in enumerate(renders):
             film = {"type": "specfilm", "width": cam.width_px, "height": cam.height_px, "component_format": "float32",
-                    "rfilter": {"type": "box"}}
+                    "rfilter": {"type": "box"}, **crop}
             for b, band in enumerate(r.film_bands().T):  # specfilm keeps declaration order
                 film[f"band_{j:02d}_{b}"] = _spectrum_dict(spectra.wavelength_nm, band)
-            out.append({**radiance, "sampler": {"type": sampler, "sample_count": int(spp)}, "film": film})
+            out.append({**radiance, "sampler": sampler_dict(sampler, spp), "film": film})
         out.append({**common, "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
                     "film": {"type": "hdrfilm", "width": cam.width_px, "height": cam.height_px, "pixel_format": "rgb",
                              "component_format": "float32", "rfilter": {"type": "box"}}})
     return out
+
+
+def sampler_dict(sampler: str, spp: int) -> dict[str, Any]:
+    """A Mitsuba sampler; ``grid`` is the non-jittered ``stratified`` sampler (every dimension
+    at its strata's centres, a deterministic quadrature: with the ``box`` projector filter the
+    pixel footprint of a fronto-parallel surface is integrated exactly, without Monte Carlo noise)."""
+    if sampler == "grid":
+        return {"type": "stratified", "sample_count": int(spp), "jitter": False}
+    return {"type": sampler, "sample_count": int(spp)}
 
 
 def sensor_index(n_renders: int, camera: int, render: int | None) -> int:
@@ -378,10 +506,11 @@ def integrator_dict(light: LightPass, max_depth: int) -> dict[str, Any]:
     return {"type": "path", "max_depth": int(max_depth), "hide_emitters": True}
 
 
-def light_pass_renders(spec, spectra: SpectralInputs, light: LightPass, projector_spectral: str = "factorised") -> list[RadianceRender]:
+def light_pass_renders(spec, spectra: SpectralInputs, light: LightPass, projector_spectral: str = "factorised",
+                       ambient_spectral: str = "channel") -> list[RadianceRender]:
     if light == "projector":
         return PROJECTOR_SPECTRAL_METHODS.get_method(projector_spectral, key="render.projector_spectral")(spectra)
-    return ambient_renders(spectra, ambient_illuminant_shape(spec, spectra))
+    return ambient_renders(spectra, ambient_illuminant_shape(spec, spectra), ambient_spectral)
 
 
 def compile_scene(
@@ -397,6 +526,9 @@ def compile_scene(
     projector_spectral: str = "factorised",
     meshes: list | None = None,
     lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None,
+    projector_filter: str = "nearest",
+    ambient_spectral: str = "channel",
+    crop_px: tuple[int, int, int, int] | None = None,
 ) -> dict[str, Any]:
     """Scene dict for one light pass, with the sensors of :func:`sensor_dicts` for the pass's
     renders (:func:`light_pass_renders`). ``meshes`` are ``(vertices, faces, normals_or_None)``
@@ -406,8 +538,8 @@ def compile_scene(
     if meshes is None:
         meshes = build_meshes(spec)
     scene: dict[str, Any] = {"type": "scene", "integrator": integrator_dict(light, max_depth)}
-    renders = light_pass_renders(spec, spectra, light, projector_spectral)
-    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, sampler, lenses)):
+    renders = light_pass_renders(spec, spectra, light, projector_spectral, ambient_spectral)
+    for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, sampler, lenses, crop_px)):
         scene[f"sensor_{i:02d}"] = sd
     for i, (shape, mesh) in enumerate(zip(spec.shapes, meshes)):
         v, f, n = mesh[:3]
@@ -417,7 +549,8 @@ def compile_scene(
     if light == "projector":
         if pattern_rgb is None:
             raise ValueError("the projector pass needs the pattern")
-        scene["projector"] = projector_dict(projector_texture(pattern_rgb, rig, spectra), rig)
+        joint = any(r.primary is None for r in renders)
+        scene["projector"] = projector_dict(projector_texture(pattern_rgb, rig, spectra, projector_filter, joint), rig)
     elif light == "ambient":
         # flat emission; the illuminant's shape lives in the film band (see the module docstring)
         emitters = ambient_emitters(spec, spectra)

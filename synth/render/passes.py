@@ -7,6 +7,7 @@ stage (:mod:`synth.camera.sensor`), without re-rendering.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -18,6 +19,7 @@ from synth.render.backend import mitsuba
 from synth.config_base import StrictModel
 from synth.render.ground_truth import CameraGroundTruth, camera_ground_truth
 from synth.render.compile import (
+    AMBIENT_SPECTRAL_METHODS,
     PHOTONS_PER_J_AT_REF,
     PROJECTOR_SPECTRAL_METHODS,
     SpectralInputs,
@@ -29,37 +31,68 @@ from synth.render.compile import (
 from synth.rig.geometry import StereoRig
 from synth.rig.lens import CameraOpticsConfig
 
-SamplerName = Literal["ldsampler", "multijitter", "orthogonal", "stratified", "independent"]
+SamplerName = Literal["ldsampler", "multijitter", "orthogonal", "stratified", "independent", "grid"]
 
 
 class RenderConfig(StrictModel):
-    """Monte Carlo settings. Both light passes render their spectra without spectral noise on
-    neutral surfaces (see :mod:`synth.render.compile`), so samples go to the pixel footprint,
-    the speckle edges and the light transport. The projector pass carries the signal and most of
-    the noise (a camera pixel straddles speckle-cell edges; at 1/3 resolution nearly all do), so
-    it gets the samples: measured on a sampled scene at 640x400, the decoded phase is off a
-    256-spp reference by 0.28 rad RMS at 4 spp and 0.10 rad at 16 spp. The ambient pass, a smooth
-    3-30 % of the signal, is rendered with direct light at few samples (its render noise is 0.4x
-    the sensor shot noise at 4 spp there)."""
+    """Monte Carlo settings (the noise budget: ``python -m synth.bench.noise``, the ``noise`` section
+    of ``make bench``). The projector pass carries the signal and most of the render noise: a
+    camera pixel straddles speckle-cell edges (at 1/3 resolution nearly all do). The defaults put
+    its samples where that noise is made: a deterministic ``grid`` of sample positions with the
+    ``box`` pre-filter of the pattern (each sample integrates its stratum's footprint exactly:
+    on a fronto-parallel plane a 16 x 16 grid matches a 32 x 32 one to 1e-5), one ``primary``
+    render per LED (each ray's wavelengths stratified across the line), direct light only.
+    Measured on 3 sampled scenes at 640x400 against a converged reference (1024 spp; phase RMS on
+    lit, modulated pixels): 0.032 rad for 16 multi-jittered samples with the point lookup (one
+    joint render), 0.017 for a 4 x 4 grid with the box filter (joint), 0.0076 for the default.
+    The ambient pass, a smooth 3-30 % of the signal, is rendered with direct light (one
+    three-band render per camera)."""
 
     projector_spp: int = Field(16, ge=1, le=4096, description="samples per pixel, projector pass (per render)")
-    ambient_spp: int = Field(4, ge=1, le=4096, description="samples per pixel, ambient pass (per render)")
+    ambient_spp: int = Field(16, ge=1, le=4096, description="samples per pixel, ambient pass (per render)")
     sampler: SamplerName = Field(
         "multijitter", description="Mitsuba sampler for the radiance passes. 'multijitter' (correlated "
         "multi-jittered) is the default: 'ldsampler' draws every 2-D dimension from one scrambled (0,2) point "
         "set, only permuted, which correlates the thin lenses' aperture samples with the pixel samples and "
         "biases defocus (measured: a thin-lens projector's blur came out 25 % too weak)")
-    projector_max_depth: int = Field(3, ge=2, le=64, description="path length in the projector pass (2 = direct light only)")
+    projector_sampler: SamplerName | None = Field(
+        "grid", description="sampler of the projector pass (None: 'sampler'). 'grid' (the non-jittered "
+        "stratified sampler: the strata's centres) with projector_filter 'box' integrates each pixel's footprint "
+        "on a fronto-parallel surface exactly, so the pass carries almost no Monte Carlo noise; only slanted "
+        "surfaces and curvature leave a small deterministic quadrature error")
+    projector_max_depth: int = Field(
+        2, ge=2, le=64, description="path length in the projector pass (2 = direct light only, the default; 3 adds "
+        "one interreflection, at a cost in noise: measured on a sampled scene with glossy objects, 0.2 rad of phase "
+        "noise from the interreflections at 4 spp, against 0.016 rad for the direct light at 64; see "
+        "projector_indirect_spp)")
+    projector_indirect_spp: int | None = Field(
+        None, ge=1, le=4096, description="with projector_max_depth > 2: render the interreflections apart, at "
+        "this sample count (the path tracer at projector_max_depth minus the path tracer at depth 2, same seed: "
+        "the direct light cancels exactly), and the direct light with the cheap direct integrator at "
+        "projector_spp; None: one path tracer at projector_spp for both")
     ambient_max_depth: int = Field(
         2, ge=2, le=64, description="path length in the ambient pass (2 = direct light only, the default: ambient interreflections are a small, smooth term)"
     )
     projector_spectral: str = Field(
         "primary",
-        description="how the projector pass is split into renders: 'exact' (9 per camera, primary x channel; "
-        "no spectral noise on neutral surfaces), 'primary' (3 per camera, one per LED with a three-band film; "
-        "unbiased, 2-6 % per-pixel spectral noise at 4 spp) or 'factorised' (3 per camera; up to ~5 % bias on "
-        "saturated colours); see synth.render.compile",
-    )
+        description="how the projector pass is split into renders (synth.render.compile): 'primary' (3 per "
+        "camera, one per LED with a three-band film: each ray's four wavelengths stratified across the LED line; "
+        "the default), 'exact' (9 per camera, primary x channel: no spectral noise at all), 'joint' (1 per "
+        "camera, a 10-band film, one wavelength per LED line and ray: at speckle edges which wavelength meets "
+        "which sub-pixel position matters, 3x the phase error of 'primary' at the same samples), 'factorised' "
+        "(3 per camera; up to ~5 % bias on saturated colours) or 'joint_factorised' (1 per camera, 4 bands; "
+        "its factorisation bias, 0.015 rad of phase on sampled scenes, exceeds the noise budget). Measured on "
+        "3 sampled scenes at 640x400 with a 4 x 4 grid, phase against a converged reference: exact 0.0062 rad, "
+        "primary 0.0076, joint 0.017")
+    ambient_spectral: str = Field(
+        "joint", description="how the ambient pass is split into renders: 'channel' (3 per camera, one per "
+        "camera channel) or 'joint' (1 per camera, a three-band film); see synth.render.compile")
+    projector_filter: Literal["nearest", "bilinear", "box"] = Field(
+        "box", description="lookup of the projector pattern: 'box' (the exact average of the pixel-constant "
+        "pattern over the footprint of one sample's stratum, 0.5 fx_p/fx_c/sqrt(spp) projector px each side on "
+        "a fronto-parallel surface: the strata tile the camera pixel, so the pixel's integral is kept and the "
+        "cell edges no longer jump between samples; the default), 'nearest' (each projector pixel a constant "
+        "square: a point lookup) or 'bilinear' (the average over a one-projector-pixel box: more blur)")
     gt_tolerance_px: float = Field(0.01, gt=0, le=1.0, description="largest allowed GT reprojection error")
 
     @field_validator("projector_spectral")
@@ -68,19 +101,35 @@ class RenderConfig(StrictModel):
         PROJECTOR_SPECTRAL_METHODS.get_method(v, key="render.projector_spectral")
         return v
 
+    @field_validator("ambient_spectral")
+    @classmethod
+    def _check_ambient_method(cls, v: str) -> str:
+        AMBIENT_SPECTRAL_METHODS.get_method(v, key="render.ambient_spectral")
+        return v
+
+    @property
+    def projector_sampler_name(self) -> str:
+        return self.projector_sampler or self.sampler
+
     @model_validator(mode="after")
-    def _check_pow2(self) -> "RenderConfig":
-        if self.sampler in ("ldsampler",):
-            for key in ("projector_spp", "ambient_spp"):
-                n = getattr(self, key)
-                if n < 4 or n & (n - 1) or (n.bit_length() - 1) % 2:
-                    raise ValueError(f"{key}={n}: the {self.sampler} sampler needs a power of four >= 4 (4, 16, 64, ...)")
-        if self.sampler == "stratified" or self.sampler == "orthogonal":
-            for key in ("projector_spp", "ambient_spp"):
-                n = getattr(self, key)
+    def _check_sample_counts(self) -> "RenderConfig":
+        spps = {"projector_spp": (self.projector_sampler_name, self.projector_spp),
+                "ambient_spp": (self.sampler, self.ambient_spp)}
+        if self.projector_indirect_spp is not None:
+            spps["projector_indirect_spp"] = (self.projector_sampler_name, self.projector_indirect_spp)
+        for key, (sampler, n) in spps.items():
+            if sampler == "ldsampler" and (n < 4 or n & (n - 1) or (n.bit_length() - 1) % 2):
+                raise ValueError(f"{key}={n}: the {sampler} sampler needs a power of four >= 4 (4, 16, 64, ...)")
+            if sampler in ("stratified", "orthogonal", "grid", "multijitter"):
                 r = int(round(n**0.5))
                 if r * r != n:
-                    raise ValueError(f"{key}={n}: the {self.sampler} sampler needs a square number")
+                    # Mitsuba would round it up silently (multijitter: to a near product, e.g. 32 -> 35)
+                    raise ValueError(f"{key}={n}: the {sampler} sampler needs a square number (4, 9, 16, 25, 36, ...)")
+                if sampler == "grid" and r % 2:
+                    # measured on 3 sampled scenes against a converged reference: odd grids are
+                    # far off (3 x 3: 0.083 rad, 5 x 5: 0.031, 1 x 1: 1.5 rad, every ray at the same
+                    # wavelengths) where 2 x 2 is 0.038 and 4 x 4 0.017 rad
+                    raise ValueError(f"{key}={n}: the grid sampler needs an even square (4, 16, 36, 64, ...)")
         return self
 
 
@@ -109,6 +158,76 @@ def _seed32(seed: int, *keys: int) -> int:
     return int(np.random.SeedSequence([seed, *keys]).generate_state(1, dtype=np.uint32)[0])
 
 
+def _indirect(mi, cfg: RenderConfig):
+    """``(spp, path at projector_max_depth, path at depth 2)``: the interreflections' integrators."""
+    return (cfg.projector_indirect_spp,
+            mi.load_dict({"type": "path", "max_depth": int(cfg.projector_max_depth), "hide_emitters": True}),
+            mi.load_dict({"type": "path", "max_depth": 2, "hide_emitters": True}))
+
+
+def _camera_light(mi, scene, texture, renders, i: int, spp: int, seed: int, stream: int, indirect=None):
+    """One camera's pass: the sum of its renders (camera channels, float32 [H, W, 3]) and, for the
+    projector, its split by primary (float32 [3, H, W, 3]; None for the ambient pass).
+
+    One seed per camera and pass, shared by its renders: every band sees the same sub-pixel
+    positions and light paths, so the Monte Carlo error is common to the channels (an edge
+    slightly misplaced, a path more or less) instead of independent per channel, which would
+    scramble the R:G:B ratios that code φ."""
+    acc = None
+    acc_k = None
+    for j, r in enumerate(renders):
+        if r.primary is not None:
+            texture.set_primary(r.primary)
+        m = r.to_camera()
+        sensor = sensor_index(len(renders), i, j)
+        img = _render(mi, scene, sensor, spp, _seed32(seed, stream, i))[..., : m.shape[0]].astype(np.float64)
+        if indirect is not None:
+            # interreflections: path(depth) - path(2) with one seed share every first vertex and
+            # its direct light sample, which cancel exactly
+            spp_i, deep, shallow = indirect
+            s_i = _seed32(seed, 4, i)
+            img += (_render(mi, scene, sensor, spp_i, s_i, integrator=deep)[..., : m.shape[0]].astype(np.float64)
+                    - _render(mi, scene, sensor, spp_i, s_i, integrator=shallow)[..., : m.shape[0]])
+        if acc is None:
+            acc = np.zeros((*img.shape[:2], 3), np.float64)
+            acc_k = np.zeros((3, *acc.shape), np.float64) if texture is not None else None
+        acc += img @ m
+        if acc_k is not None:
+            if r.band_primaries is None:
+                acc_k[r.primary] += img @ m
+            else:  # one render of every primary: its bands sorted by primary
+                for k in range(3):
+                    sel = [b for b, kk in enumerate(r.band_primaries) if kk == k]
+                    acc_k[k] += img[..., sel] @ m[sel]
+    if texture is not None:
+        texture.set_primary(None)
+    total = (acc * PHOTONS_PER_J_AT_REF).astype(np.float32)
+    return total, None if acc_k is None else (acc_k * PHOTONS_PER_J_AT_REF).astype(np.float32)
+
+
+def render_projector_crop(spec, rig: StereoRig, pattern_rgb: np.ndarray, spectra: SpectralInputs, cfg: RenderConfig,
+                          seed: int, crop_px: tuple[int, int, int, int], camera: int = 0,
+                          lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None) -> np.ndarray:
+    """The projector pass of one camera over the crop ``(x0, y0, width, height)`` (pixels of the
+    full image), float32 [height, width, 3], as :func:`render_sample` renders it with ``cfg``
+    (the same Monte Carlo samples as the full render where the sampler is per pixel): a cheap
+    converged reference at many samples per pixel (:mod:`synth.bench.noise`)."""
+    mi = mitsuba()
+    split_indirect = cfg.projector_indirect_spp is not None and cfg.projector_max_depth > 2
+    d = compile_scene(spec, rig, pattern_rgb, spectra, "projector", spp=cfg.projector_spp,
+                      sampler=cfg.projector_sampler_name, max_depth=2 if split_indirect else cfg.projector_max_depth,
+                      projector_filter=cfg.projector_filter, projector_spectral=cfg.projector_spectral, lenses=lenses,
+                      ambient_spectral=cfg.ambient_spectral, crop_px=crop_px)
+    texture = d["projector"]["irradiance"]
+    if cfg.projector_filter == "box":
+        texture.set_box(0.5 * rig.projector.fx_px / rig.left.fx_px / math.sqrt(cfg.projector_spp))
+    scene = mi.load_dict(d)
+    renders = light_pass_renders(spec, spectra, "projector", cfg.projector_spectral)
+    total, _ = _camera_light(mi, scene, texture, renders, camera, cfg.projector_spp, seed, 1,
+                             _indirect(mi, cfg) if split_indirect else None)
+    return total
+
+
 def render_sample(
     spec,
     rig: StereoRig,
@@ -133,14 +252,23 @@ def render_sample(
     timing["meshes_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     has_ambient = "ambient" in passes and spec.ambient.is_on()
-    common = {"sampler": cfg.sampler, "projector_spectral": cfg.projector_spectral, "meshes": meshes, "lenses": lenses}
+    common = {"projector_spectral": cfg.projector_spectral, "meshes": meshes, "lenses": lenses,
+              "ambient_spectral": cfg.ambient_spectral}
+    split_indirect = cfg.projector_indirect_spp is not None and cfg.projector_max_depth > 2
     proj_dict = compile_scene(spec, rig, pattern_rgb, spectra, "projector", spp=cfg.projector_spp,
-                              max_depth=cfg.projector_max_depth, **common)
+                              sampler=cfg.projector_sampler_name,
+                              max_depth=2 if split_indirect else cfg.projector_max_depth,
+                              projector_filter=cfg.projector_filter, **common)
     texture = proj_dict["projector"]["irradiance"]
+    if cfg.projector_filter == "box":
+        # the footprint of one of a pixel's spp strata on a fronto-parallel surface, in projector
+        # pixels (cameras and projector share the plane z = 0, so it does not depend on depth)
+        texture.set_box(0.5 * rig.projector.fx_px / rig.left.fx_px / math.sqrt(cfg.projector_spp))
     scenes = {"projector": mi.load_dict(proj_dict)}
     if has_ambient:
         scenes["ambient"] = mi.load_dict(
-            compile_scene(spec, rig, None, spectra, "ambient", spp=cfg.ambient_spp, max_depth=cfg.ambient_max_depth, **common)
+            compile_scene(spec, rig, None, spectra, "ambient", spp=cfg.ambient_spp, max_depth=cfg.ambient_max_depth,
+                          sampler=cfg.sampler, **common)
         )
     timing["load_s"] = time.perf_counter() - t0
     zeros = [np.zeros((c.height_px, c.width_px, 3), np.float32) for c in rig.cameras]
@@ -150,27 +278,14 @@ def render_sample(
     for light, spp, stream in (("projector", cfg.projector_spp, 1), ("ambient", cfg.ambient_spp, 2)):
         t0 = time.perf_counter()
         if light in scenes and light in passes:
-            renders = light_pass_renders(spec, spectra, light, cfg.projector_spectral)
-            # One seed per camera and pass, shared by its single-band renders: every band sees
-            # the same sub-pixel positions and light paths, so the Monte Carlo error is common
-            # to the channels (an edge slightly misplaced, a path more or less) instead of
-            # independent per channel, which would scramble the R:G:B ratios that code φ.
+            renders = light_pass_renders(spec, spectra, light, cfg.projector_spectral, cfg.ambient_spectral)
+            indirect = _indirect(mi, cfg) if light == "projector" and split_indirect else None
             for i in range(2):
-                acc = np.zeros(zeros[i].shape, dtype=np.float64)
-                acc_k = np.zeros((3, *zeros[i].shape), dtype=np.float64) if light == "projector" else None
-                for j, r in enumerate(renders):
-                    if r.primary is not None:
-                        texture.set_primary(r.primary)
-                    m = r.to_camera()
-                    img = _render(mi, scenes[light], sensor_index(len(renders), i, j), spp, _seed32(seed, stream, i))
-                    contrib = img[..., : m.shape[0]].astype(np.float64) @ m
-                    acc += contrib
-                    if acc_k is not None:
-                        acc_k[r.primary] += contrib
-                out[light][i] = (acc * PHOTONS_PER_J_AT_REF).astype(np.float32)
-                if acc_k is not None:
-                    primaries[i] = (acc_k * PHOTONS_PER_J_AT_REF).astype(np.float32)
-            texture.set_primary(None)
+                total, split = _camera_light(mi, scenes[light], texture if light == "projector" else None, renders, i,
+                                             spp, seed, stream, indirect)
+                out[light][i] = total
+                if split is not None:
+                    primaries[i] = split
         timing[f"{light}_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

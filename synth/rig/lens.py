@@ -42,6 +42,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 from pydantic import Field, field_validator, model_validator
 
 from synth.config_base import StrictModel
@@ -55,6 +57,7 @@ __all__ = [
     "RectificationErrorConfig",
     "aperture_radius_m",
     "circle_of_confusion_px",
+    "disc_kernel",
     "working_f_number",
 ]
 
@@ -107,6 +110,7 @@ _IDEAL: dict[str, Any] = {
     "distortion": (0.0, 0.0, 0.0, 0.0),
     "rectification_error": {},
     "rectify_interpolation": "linear",
+    "defocus": "none",
 }
 
 #: Lens models; ``optics.model`` picks one, its ``defaults`` fill the keys the user did not give.
@@ -124,6 +128,7 @@ CAMERA_LENS_MODELS.add("thinlens", LensModel(
         "natural_vignetting": True,
         "vignetting": 0.08,
         "distortion": (-0.05, 0.02, 1e-4, -1e-4),
+        "defocus": "depth",
     },
     "a 12 mm C-mount lens at f/4 focused at 0.75 m: defocus through Mitsuba's thinlens, "
     "diffraction, aberration blur, lateral colour, cos^4 and mechanical vignetting, "
@@ -157,6 +162,11 @@ class CameraOpticsConfig(StrictModel):
         "image coordinates; the images are rectified with the calibration afterwards")
     rectification_error: RectificationErrorConfig = Field(
         RectificationErrorConfig(), description="calibration error of this camera (see RectificationErrorConfig)")
+    defocus: Literal["depth", "render", "none"] = Field(
+        "none", description="how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT "
+        "depth: each pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise, "
+        "sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact, noisy, needs "
+        "synth generate) or 'none'. The pinhole model has no defocus")
     rectify_interpolation: Literal["nearest", "linear", "cubic", "lanczos4"] = Field(
         "linear", description="interpolation of the rectification remap (OpenCV), as the user's stereo "
         "pipeline would run it")
@@ -202,10 +212,22 @@ class CameraOpticsConfig(StrictModel):
     def lens_model(self) -> LensModel:
         return CAMERA_LENS_MODELS.get_method(self.model, key="camera.optics.model")
 
+    @model_validator(mode="after")
+    def _defocus_needs_a_thin_lens(self) -> "CameraOpticsConfig":
+        if self.defocus != "none" and not self.lens_model.thin_lens_render:
+            raise ValueError(f"defocus={self.defocus!r} needs a thin lens (model 'thinlens'); the {self.model!r} "
+                             f"model has none")
+        return self
+
     @property
     def thin_lens(self) -> bool:
-        """Whether the radiance passes are rendered through a thin lens (defocus)."""
+        """Whether the lens is a thin lens (focused at ``focus_distance_m``: defocus, bellows)."""
         return self.lens_model.thin_lens_render
+
+    @property
+    def renders_defocus(self) -> bool:
+        """Whether the radiance passes are rendered through Mitsuba's thinlens sensor."""
+        return self.defocus == "render"
 
 
 def aperture_radius_m(focal_length_mm: float, f_number: float) -> float:
@@ -242,3 +264,21 @@ def circle_of_confusion_px(z_m: float, focus_distance_m: float, aperture_radius:
     6.143
     """
     return 2.0 * aperture_radius * fx_px * abs(1.0 / z_m - 1.0 / focus_distance_m)
+
+
+def disc_kernel(diameter_px: float, oversample: int = 16) -> np.ndarray:
+    """The uniform disc of a defocus blur (the circle of confusion), integrated over pixels and
+    normalised: float32 [2n+1, 2n+1]. A diameter below one pixel leaves a nearly delta kernel.
+
+    >>> k = disc_kernel(3.0); k.shape, round(float(k.sum()), 6), bool(k[2, 2] == k.max())
+    ((5, 5), 1.0, True)
+    """
+    r = max(float(diameter_px), 1e-6) / 2.0
+    n = int(math.ceil(r - 0.5)) if r > 0.5 else 0
+    size = 2 * n + 1
+    s = (np.arange(size * oversample) + 0.5) / oversample - n - 0.5
+    xx, yy = np.meshgrid(s, s)
+    k = (np.hypot(xx, yy) <= r).reshape(size, oversample, size, oversample).sum(axis=(1, 3)).astype(np.float64)
+    if k.sum() == 0:
+        k[n, n] = 1.0
+    return (k / k.sum()).astype(np.float32)

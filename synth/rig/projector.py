@@ -311,6 +311,11 @@ _PROJ_IDEAL: dict[str, Any] = {
     "f_number": 1.8, "focal_length_mm": 6.1, "focus_distance_m": 0.75,
     "lateral_ca_ppm": (0.0, 0.0, 0.0), "distortion": (0.0, 0.0),
 }
+#: the prefiltered defocus stack covers the circles of confusion of this depth range (m)
+DEFOCUS_STACK_Z_RANGE_M = (0.4, 2.5)
+DEFOCUS_STACK_STEP_PX = 0.25
+DEFOCUS_STACK_MAX_LEVELS = 17
+
 PROJECTOR_LENS_MODELS: Registry[ProjectorLensModel] = Registry("projector lens model")
 PROJECTOR_LENS_MODELS.add("pinhole", ProjectorLensModel("pinhole", False, dict(_PROJ_IDEAL)))
 PROJECTOR_LENS_MODELS.add("thinlens", ProjectorLensModel("thinlens", True, {
@@ -329,6 +334,11 @@ class ProjectorOpticsConfig(StrictModel):
         (0.0, 0.0, 0.0), description="radial magnification of the R, G, B slide images, ppm")
     distortion: tuple[float, float] = Field((0.0, 0.0), description="radial distortion (k1, k2) of the projected "
                                             "image on normalised coordinates (positive: pincushion)")
+    defocus: Literal["prefiltered", "aperture"] = Field(
+        "prefiltered", description="how the thin lens's defocus is rendered: 'prefiltered' (the pattern "
+        "blurred by the circle of confusion at each point's distance, from a stack of disc-blurred patterns "
+        "blended between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random point "
+        "of the lens per sample: exact in the mean, noisy)")
 
     @model_validator(mode="before")
     @classmethod
@@ -377,6 +387,15 @@ class ProjectorOpticsConfig(StrictModel):
     def warps_slide(self) -> bool:
         """Whether the slide is warped per primary (chromatic aberration or distortion)."""
         return any(self.lateral_ca_ppm) or any(self.distortion)
+
+    def defocus_levels(self, fx_px: float, z_range_m: tuple[float, float] = DEFOCUS_STACK_Z_RANGE_M) -> tuple[float, int]:
+        """(step, count) of the disc radii (projector px) of the prefiltered defocus stack: steps
+        of at least ``DEFOCUS_STACK_STEP_PX`` up to the largest circle of confusion over
+        ``z_range_m`` (nearer or farther points take the last level), at most
+        ``DEFOCUS_STACK_MAX_LEVELS`` levels."""
+        r_max = max(0.5 * self.circle_of_confusion_px(z, fx_px) for z in z_range_m)
+        step = max(DEFOCUS_STACK_STEP_PX, r_max / (DEFOCUS_STACK_MAX_LEVELS - 1))
+        return step, int(math.ceil(r_max / step)) + 1
 
     def circle_of_confusion_px(self, z_m: float, fx_px: float) -> float:
         """Blur-disc diameter of the projected pattern on a plane at ``z_m``, projector pixels:

@@ -34,7 +34,7 @@ from pydantic import (
 from synth.rig import spectra
 from synth.scene.lights import AmbientLightSpec
 from synth.config_base import StrictModel, validation_error_to_config_error
-from synth.errors import ConfigError
+from synth.errors import ConfigError, InputFileError
 from synth.scene.meshes import CLOSED_SHAPE_KINDS, SHAPE_BUILDERS, validate_shape_params
 
 __all__ = [
@@ -366,14 +366,16 @@ def load_scene(path: str | Path) -> SceneSpec:
     Raises
     ------
     ConfigError
-        Missing file, invalid YAML, or invalid content; the message names the key path.
+        (:class:`~synth.errors.InputFileError` for the file itself) Missing file, a folder, bytes
+        that are not UTF-8, an empty file, invalid YAML, or invalid content; the message names the
+        file and the key path.
     """
+    from synth.io.text import read_yaml_file
+
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"scene file {str(p)!r} does not exist")
-    try:
-        with open(p, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: invalid YAML: {exc}") from None
+    if not p.exists():
+        raise InputFileError(f"scene file {str(p)!r} does not exist")
+    data = read_yaml_file(p, "scene spec YAML")
+    if data is None:
+        raise InputFileError(f"{p}: empty file, expected a scene spec (a mapping with shapes, ambient, ...)")
     return scene_from_dict(data, source=str(p))

@@ -73,6 +73,7 @@ from synth.render.compile import (
     sensor_index,
 )
 from synth.registry import Registry
+from synth.render.projector import slide_warps
 from synth.rig.geometry import StereoRig
 
 #: failure classes of :func:`classify_failures` (uint8 codes of the failure map)
@@ -275,7 +276,15 @@ def configure_grey_texture(texture, drive: np.ndarray, rig: StereoRig, spectra: 
     coeffs[:, 0] = np.where(on, w.max() / (math.pi * rig.projector.image_plane_area_m2), 0.0)
     wl = spectra.wavelength_nm
     pattern = np.repeat(np.asarray(drive, np.float32)[..., None], 3, axis=2)
-    texture.configure(pattern, float(wl[0]), float(wl[1] - wl[0]), coeffs)
+    proj = rig.projector
+    # the lens's distortion and defocus stay as compiled; its lateral colour, one magnification
+    # per primary, becomes the power-weighted mean magnification of the grey light (slot 0)
+    warps = slide_warps(proj.optics, proj.width_px, proj.height_px, proj.fov_x_deg)
+    if warps is not None:
+        (per_primary, fx), weights = warps, np.asarray(proj.power_w, np.float64)
+        inv_mag = float(np.dot(weights, [w[0] for w in per_primary]) / weights.sum())
+        warps = (tuple((inv_mag, *per_primary[0][1:]) for _ in range(3)), fx)
+    texture.configure(pattern, float(wl[0]), float(wl[1] - wl[0]), coeffs, warps)
     texture.set_primary(0)
 
 
@@ -429,8 +438,9 @@ class Capture:
 
 
 CaptureFn = Callable[..., Capture]
-#: ``fn(frames, ambient, setups, illuminant, seed) -> Capture`` (``setups``: the two cameras'
-#: :class:`synth.camera.pipeline.CameraSetup`)
+#: ``fn(frames, ambient, setups, illuminant, seed, depths) -> Capture`` (``setups``: the two
+#: cameras' :class:`synth.camera.pipeline.CameraSetup`; ``depths``: their GT z-depth, for a lens
+#: whose defocus comes from the depth)
 CAPTURE_METHODS: Registry[CaptureFn] = Registry("Gray-code capture method")
 
 
@@ -439,7 +449,7 @@ def _frame_rng(seed: int, frame_index: int, camera: int) -> np.random.Generator:
 
 
 @CAPTURE_METHODS.register("sensor")
-def _capture_sensor(frames, ambient, setups, illuminant, seed: int) -> Capture:
+def _capture_sensor(frames, ambient, setups, illuminant, seed: int, depths=(None, None)) -> Capture:
     """Every frame through the lens (:func:`synth.camera.optics.optical_image`),
     :func:`synth.camera.sensor.simulate_raw`, :func:`synth.camera.isp.process_raw` and the
     rectification (independent temporal noise per frame, the cameras' fixed patterns), grey = mean
@@ -451,7 +461,7 @@ def _capture_sensor(frames, ambient, setups, illuminant, seed: int) -> Capture:
     from synth.camera.sensor import simulate_raw
 
     plans = [optics_plan(s.camera, s.optics, s.qe_name) for s in setups]
-    lens = [functools.partial(optical_image, plan=p) if p.forms_image else None for p in plans]
+    lens = [functools.partial(optical_image, plan=p, depth_m=d) if p.forms_image else None for p, d in zip(plans, depths)]
     resample = [None if p.rect_maps is None else functools.partial(rectify, plan=p) for p in plans]
 
     t0 = time.perf_counter()
@@ -476,7 +486,7 @@ def _capture_sensor(frames, ambient, setups, illuminant, seed: int) -> Capture:
 
 
 @CAPTURE_METHODS.register("ideal")
-def _capture_ideal(frames, ambient, setups, illuminant, seed: int) -> Capture:
+def _capture_ideal(frames, ambient, setups, illuminant, seed: int, depths=(None, None)) -> Capture:
     """Mean electrons / saturation capacity, grey = mean of R, G, B: no lens, noise, mosaic, ISP
     or quantisation (the decoder's own error)."""
     from synth.camera.sensor import passes_to_electrons
@@ -583,17 +593,48 @@ def stereo_disparity(left: ColumnDecode, right: ColumnDecode, rig: StereoRig, cf
 
 @TRIANGULATION_METHODS.register("projector")
 def projector_disparity(left: ColumnDecode, right: ColumnDecode, rig: StereoRig, cfg: GraycodeConfig) -> np.ndarray:
-    """Left camera + projector: the camera ray meets the projector's column plane at
+    """Left camera + calibrated projector: the camera ray meets the projector's column plane at
     ``Z = (p_x − c_x) / ((u − c_x)/f_x − (x_p − c_xp)/f_p)`` (camera and projector at z = 0);
-    ``d = f_x B / Z``. The right camera is not used."""
+    ``d = f_x B / Z``. With a projector lens that warps the slide (radial distortion, lateral
+    colour: the grey light's power-weighted mean magnification), a column is no longer a plane:
+    ``Z`` then solves ``column(Z) = x_p`` along the camera ray with the calibrated lens model
+    (secant iterations from the pinhole solution). The right camera is not used."""
     cam, proj = rig.left, rig.projector
     if abs(proj.centre_m[2] - cam.centre_m[2]) > 1e-12:
         raise ConfigError("triangulation 'projector' needs the projector in the camera plane z = 0")
     h, w = left.column_px.shape
     u = np.broadcast_to(np.arange(w, dtype=np.float64), (h, w))
-    denom = (u - cam.cx_px) / cam.fx_px - (left.column_px - (proj.width_px - 1) / 2.0) / proj.fx_px
+    v = np.broadcast_to(np.arange(h, dtype=np.float64)[:, None], (h, w))
+    cxp = (proj.width_px - 1) / 2.0
+    col = left.column_px.astype(np.float64)
+    ray_x, ray_y = (u - cam.cx_px) / cam.fx_px, (v - cam.cy_px) / cam.fy_px
     with np.errstate(divide="ignore", invalid="ignore"):
-        z = (proj.centre_m[0] - cam.centre_m[0]) / denom
+        z = (proj.centre_m[0] - cam.centre_m[0]) / (ray_x - (col - cxp) / proj.fx_px)
+        warps = slide_warps(proj.optics, proj.width_px, proj.height_px, proj.fov_x_deg)
+        if warps is not None:
+            per_primary, _ = warps
+            weights = np.asarray(proj.power_w, np.float64)
+            inv_mag = float(np.dot(weights, [p[0] for p in per_primary]) / weights.sum())
+            k1, k2 = per_primary[0][1], per_primary[0][2]
+
+            def residual(zz: np.ndarray) -> np.ndarray:  # the slide column lit towards the point at zz
+                xd = (zz * ray_x + cam.centre_m[0] - proj.centre_m[0]) / zz * inv_mag
+                yd = (zz * ray_y + cam.centre_m[1] - proj.centre_m[1]) / zz * inv_mag
+                sx, sy = xd, yd
+                for _ in range(12):
+                    r2 = sx * sx + sy * sy
+                    d = 1.0 + r2 * (k1 + k2 * r2)
+                    sx, sy = xd / d, yd / d
+                return sx * proj.fx_px + cxp - col
+
+            z0, z1 = z, z * 1.001
+            f0, f1 = residual(z0), residual(z1)
+            for _ in range(12):
+                step = f1 * (z1 - z0) / (f1 - f0)
+                z0, f0 = z1, f1
+                z1 = z1 - np.where(np.isfinite(step), step, 0.0)
+                f1 = residual(z1)
+            z = z1
         d = cam.fx_px * rig.baseline_m / z
     return np.where(np.isfinite(d) & (z > 0), d, np.nan).astype(np.float32)
 
@@ -698,7 +739,7 @@ class GraycodeResult:
     cost: dict[str, Any]
 
 
-def sequence_exposure(setups, white, ambient):
+def sequence_exposure(setups, white, ambient, depths=(None, None)):
     """One exposure per camera for the whole sequence, as a structured-light capture fixes it:
     with ``camera.sensor.auto_exposure`` the camera meters the fully lit (white) frame through
     its lens once; every frame is then captured at that exposure (auto exposure off). Without
@@ -715,7 +756,7 @@ def sequence_exposure(setups, white, ambient):
             continue
         rate = passes_to_electrons(white[i], ambient[i], s.sensor.model_copy(update={"exposure_s": 1.0}), s.etendue_m2_sr)
         plan = optics_plan(s.camera, s.optics, s.qe_name)
-        metered, _ = metered_exposure(optical_image(rate, plan) if plan.forms_image else rate, s.sensor)
+        metered, _ = metered_exposure(optical_image(rate, plan, depths[i]) if plan.forms_image else rate, s.sensor)
         out.append(dataclasses.replace(s, sensor=metered.model_copy(update={"auto_exposure": False})))
     return tuple(out)
 
@@ -724,8 +765,9 @@ def measure(renders: GraycodeRenders, setups, illuminant, gc: GraycodeConfig, ri
     """Capture (sensor stage only: no rendering), decode, triangulate and evaluate."""
     t0 = time.perf_counter()
     frames = renders.frame_passes()
-    setups = sequence_exposure(setups, frames["white"], renders.ambient)
-    cap = CAPTURE_METHODS.get_method(gc.capture, key="graycode.capture")(frames, renders.ambient, setups, illuminant, seed)
+    setups = sequence_exposure(setups, frames["white"], renders.ambient, tuple(g.depth_m for g in renders.gt))
+    cap = CAPTURE_METHODS.get_method(gc.capture, key="graycode.capture")(frames, renders.ambient, setups, illuminant, seed,
+                                                                                  tuple(g.depth_m for g in renders.gt))
     t1 = time.perf_counter()
     dec = tuple(decode_columns({f: cap.intensity[f][i] for f in cap.intensity}, renders.seq, gc.min_modulation) for i in range(2))
     disp = TRIANGULATION_METHODS.get_method(gc.triangulation, key="graycode.triangulation")(dec[0], dec[1], rig, gc)
@@ -779,18 +821,37 @@ def simulate_graycode(ctx, spec, gc: GraycodeConfig | None = None, seed: int | N
     return measure(renders, setups, illum, gc, ctx.rig, seed), renders
 
 
+def sweep_keys() -> tuple[str, ...]:
+    """The keys :func:`sweep` takes: ``albedo`` and the numeric ``camera.sensor`` fields."""
+    from synth.camera.sensor import SensorConfig
+
+    numeric = [n for n, f in SensorConfig.model_fields.items() if f.annotation in (float, int, float | None)]
+    return ("albedo", *sorted(numeric))
+
+
 def parse_sweep(text: str) -> tuple[str, list[float]]:
-    """``"ambient_level=0,0.5,1"`` -> ("ambient_level", [0.0, 0.5, 1.0])."""
+    """``"ambient_level=0,0.5,1"`` -> ("ambient_level", [0.0, 0.5, 1.0]); an unknown key is a
+    :class:`ConfigError` that lists the valid ones (checked before anything renders)."""
+    import difflib
+
     if "=" not in text:
         raise ConfigError(f"--sweep {text!r}: expected KEY=V1,V2,..., e.g. ambient_level=0,0.5,1,2")
     key, values = text.split("=", 1)
+    key = key.strip()
+    valid = sweep_keys()
+    if key not in valid:
+        close = difflib.get_close_matches(key, valid, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(f"--sweep {key}: unknown key; {hint}valid keys: {', '.join(valid)}")
     try:
         vals = [float(v) for v in values.split(",") if v.strip()]
     except ValueError:
         raise ConfigError(f"--sweep {key}: values {values!r} must be numbers separated by commas") from None
     if not vals:
         raise ConfigError(f"--sweep {key}: no values")
-    return key.strip(), vals
+    if not all(math.isfinite(v) for v in vals):
+        raise ConfigError(f"--sweep {key}: values must be finite, got {values!r}")
+    return key, vals
 
 
 CURVE_KEYS = ("epe_px", "rms_px", "bad_0p5", "bad_1", "bad_2", "coverage")

@@ -131,11 +131,23 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        if not isinstance(data, dict):
+            raise ConfigError(f"train config: expected a mapping, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ConfigError(f"train config: unknown keys {unknown}")
-        return cls(**data)
+        try:
+            return cls(**data)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(f"train config: {exc}") from None
+
+
+#: TrainConfig fields a resumed run may change: they do not alter the trajectory up to the
+#: checkpoint (``steps`` makes the schedule the one of a run of the new length from there on).
+RESUME_MAY_CHANGE = ("steps", "val_every", "ckpt_every")
 
 
 # --------------------------------------------------------------------------------------------
@@ -197,12 +209,46 @@ def dataset_max_disp(roots: Sequence[str | Path], split: str) -> int:
 
 
 def build_model(name: str, max_disp: int, model_kwargs: dict[str, Any] | None = None) -> nn.Module:
-    return MODELS.get_method(name, key="model")(max_disp=int(max_disp), **(model_kwargs or {}))
+    """The network ``name`` of :data:`MODELS`; keyword arguments it cannot take (or values it
+    refuses) are a :class:`ConfigError` naming ``--model-kwargs``."""
+    kwargs = dict(model_kwargs or {})
+    factory = MODELS.get_method(name, key="model")
+    try:
+        return factory(max_disp=int(max_disp), **kwargs)
+    except TypeError as exc:
+        if "keyword argument" not in str(exc):
+            raise  # a bug inside the model, not the user's arguments
+        raise ConfigError(f"--model-kwargs {json.dumps(kwargs)}: model {name!r} does not take them ({exc})") from None
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"--model-kwargs {json.dumps(kwargs)}: model {name!r} refuses them ({exc})") from None
+
+
+def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
+    """A checkpoint written by :func:`train`, loaded with ``weights_only=True`` (tensors and plain
+    data only: a checkpoint cannot run code); a missing, truncated or foreign file is an
+    :class:`~synth.errors.InputFileError` naming it."""
+    from synth.errors import InputFileError
+
+    p = Path(path)
+    if p.is_dir():
+        raise InputFileError(f"{p}: is a folder, expected a checkpoint file")
+    if not p.exists():
+        raise InputFileError(f"{p}: no such checkpoint")
+    try:
+        ckpt = torch.load(p, map_location=map_location, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch/pickle raise many types for a damaged file
+        raise InputFileError(f"{p}: not a readable checkpoint ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())[:160]})") from None
+    if not isinstance(ckpt, dict) or not {"model", "config", "step"} <= set(ckpt):
+        raise InputFileError(f"{p}: not a synth training checkpoint (no model/config/step)")
+    return ckpt
 
 
 def load_model(path: str | Path, map_location: str = "cpu") -> tuple[nn.Module, TrainConfig, dict[str, Any]]:
     """Rebuild a model from a checkpoint: ``(model in eval mode, its TrainConfig, the checkpoint)``."""
-    ckpt = torch.load(Path(path), map_location=map_location, weights_only=False)
+    ckpt = load_checkpoint(path, map_location)
     cfg = TrainConfig.from_dict(ckpt["config"])
     model = build_model(cfg.model, ckpt["max_disp"], cfg.model_kwargs)
     model.load_state_dict(ckpt["model"])
@@ -268,8 +314,17 @@ def read_log(path: str | Path) -> list[dict[str, Any]]:
 
 
 def _truncate_log(path: Path, step: int) -> None:
-    """Keep the log lines up to the checkpoint's ``step`` (a resumed run rewrites the rest)."""
-    keep = [r for r in read_log(path) if r["step"] <= step]
+    """Keep the log lines up to the checkpoint's ``step`` (a resumed run rewrites the rest); a
+    line that is not JSON (a write cut by a kill) ends what is kept."""
+    keep = []
+    text = path.read_text(encoding="utf-8", errors="replace") if path.is_file() else ""
+    for line in text.splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            break
+        if isinstance(r, dict) and isinstance(r.get("step"), int) and r["step"] <= step:
+            keep.append(r)
     path.write_text("".join(json.dumps(r) + "\n" for r in keep), encoding="utf-8")
 
 
@@ -287,27 +342,36 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False, progre
           device: str = "cpu", stop_after: int | None = None) -> TrainResult:
     """Train ``cfg`` into ``out_dir`` (see the module docstring for the files).
 
-    ``resume``: continue from ``out_dir/checkpoint.pth`` (its config must equal ``cfg``); the
-    continued run is the same run (batch order, augmentation and schedule are functions of the
-    step). Without ``resume`` an existing checkpoint is an error.
+    ``resume``: continue from ``out_dir/checkpoint.pth``. Its config must equal ``cfg`` except
+    in :data:`RESUME_MAY_CHANGE`; the continued run is the same run (batch order, augmentation
+    and schedule are functions of the step). A new ``steps`` continues the run to that length
+    with the schedule of a run of that length. Without ``resume`` an existing checkpoint is an
+    error. The data is opened before ``out_dir`` is created, and a run that fails before its
+    first checkpoint removes the folder it created. Ctrl-C saves a checkpoint at the step
+    reached, so ``resume`` continues from there.
     """
-    from tqdm import tqdm
+    import shutil
 
+    from synth.io.atomic import make_parents
     from synth.train.augment import AugmentConfig
     from synth.train.dataset import SynthStereoDataset
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is a file, expected a run folder")
     ckpt_path = out / CHECKPOINT
     ckpt = None
-    if ckpt_path.is_file():
+    if ckpt_path.exists():
         if not resume:
             raise ConfigError(f"--out {out}: holds a checkpoint; pass --resume to continue it or choose a new folder")
-        ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
+        ckpt = load_checkpoint(ckpt_path, device)
         stored = TrainConfig.from_dict(ckpt["config"])
-        if stored != cfg:
-            diff = sorted(k for k, v in cfg.to_dict().items() if stored.to_dict().get(k) != v)
+        mine, theirs = cfg.to_dict(), stored.to_dict()
+        diff = sorted(k for k, v in mine.items() if theirs.get(k) != v and k not in RESUME_MAY_CHANGE)
+        if diff:
             raise ConfigError(f"--resume: the config differs from the checkpoint's in {diff}")
+        if cfg.steps < int(ckpt["step"]):
+            raise ConfigError(f"--steps {cfg.steps}: the run in {out} is already at step {int(ckpt['step'])}")
     elif resume:
         raise ConfigError(f"--resume: no {CHECKPOINT} in {out}")
 
@@ -316,6 +380,25 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False, progre
     max_disp = cfg.max_disp or (ckpt["max_disp"] if ckpt else dataset_max_disp(cfg.dataset, cfg.split))
     torch.manual_seed(cfg.seed)
     model = build_model(cfg.model, max_disp, cfg.model_kwargs).to(device)
+    created = make_parents(out, "--out", out)
+    try:
+        return _run_training(cfg, out, ckpt, ds, model, int(max_disp), progress, device, stop_after)
+    except BaseException:
+        if created and not ckpt_path.exists():  # nothing to resume: leave nothing behind
+            shutil.rmtree(out, ignore_errors=True)
+            for d in reversed(created[:-1]):
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+        raise
+
+
+def _run_training(cfg: TrainConfig, out: Path, ckpt: dict[str, Any] | None, ds, model: nn.Module, max_disp: int,
+                  progress: bool, device: str, stop_after: int | None) -> TrainResult:
+    from tqdm import tqdm
+
+    ckpt_path = out / CHECKPOINT
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, eps=1e-8)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=schedule_steps(cfg.steps), pct_start=cfg.pct_start,
                                                 cycle_momentum=False, anneal_strategy="linear")
@@ -323,8 +406,14 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False, progre
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
         step, seconds0 = int(ckpt["step"]), float(ckpt["seconds"])
+        stored_steps = int(ckpt["config"]["steps"])
+        if stored_steps == cfg.steps:
+            sched.load_state_dict(ckpt["scheduler"])
+        else:  # a longer (or shorter) run: the schedule of that length, at the step reached
+            sched = torch.optim.lr_scheduler.OneCycleLR(
+                opt, cfg.lr, total_steps=schedule_steps(cfg.steps), pct_start=cfg.pct_start, cycle_momentum=False,
+                anneal_strategy="linear", last_epoch=step - 1)
     (out / CONFIG).write_text(json.dumps(cfg.to_dict(), indent=2) + "\n", encoding="utf-8")
     log_path = out / LOG
     if ckpt is not None:
@@ -341,6 +430,9 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False, progre
     def validate(s: int, secs: float) -> dict[str, float]:
         from synth.train.samples import read_split
 
+        done = [r["val"] for r in read_log(log_path) if r.get("step") == s and "val" in r]
+        if done:  # validated at this step before (a resumed run that had finished): once only
+            return done[-1]
         if not read_split(val_root, cfg.val_split):
             return {}
         m = evaluate_model(model, val_root, cfg.val_split, cfg.input, cfg.masks, cfg.val_max_samples)
@@ -352,40 +444,48 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False, progre
     t0 = time.perf_counter()
     loss_v = float("nan")
     val: dict[str, float] | None = None
+    saved_step = step
     with tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.model}/{cfg.input}", unit="step",
               disable=not progress, file=sys.stderr) as bar, log_path.open("a", encoding="utf-8") as log:
         end = cfg.steps if stop_after is None else min(cfg.steps, int(stop_after))
-        while step < end:
-            items = []
-            for epoch, idx in batch_indices(step, cfg.batch, len(ds), cfg.seed):
-                ds.set_epoch(epoch)
-                items.append(ds[idx])
-            img1 = torch.stack([it[1] for it in items]).to(device)
-            img2 = torch.stack([it[2] for it in items]).to(device)
-            disp = torch.stack([it[3] for it in items]).to(device)
-            valid = torch.stack([it[4] for it in items]).to(device)
-            outp = model(img1, img2)
-            loss = disparity_loss(outp, disp, valid, max_disp, cfg.loss, cfg.seq_gamma)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if cfg.clip_grad > 0:
-                nn.utils.clip_grad_norm_(model.parameters(), cfg.clip_grad)
-            lr = opt.param_groups[0]["lr"]
-            opt.step()
-            sched.step()
-            step += 1
-            loss_v = float(loss.detach())
-            secs = seconds0 + time.perf_counter() - t0
-            log.write(json.dumps({"step": step, "loss": loss_v, "lr": lr, "seconds": round(secs, 3)}) + "\n")
-            log.flush()
-            bar.set_postfix(loss=f"{loss_v:.3f}", lr=f"{lr:.2e}")
-            bar.update(1)
-            if step % cfg.ckpt_every == 0 or step == cfg.steps:
-                _atomic_save(snapshot(step, secs), ckpt_path)
-            if cfg.val_every and step % cfg.val_every == 0 and step < cfg.steps:
+        try:
+            while step < end:
+                items = []
+                for epoch, idx in batch_indices(step, cfg.batch, len(ds), cfg.seed):
+                    ds.set_epoch(epoch)
+                    items.append(ds[idx])
+                img1 = torch.stack([it[1] for it in items]).to(device)
+                img2 = torch.stack([it[2] for it in items]).to(device)
+                disp = torch.stack([it[3] for it in items]).to(device)
+                valid = torch.stack([it[4] for it in items]).to(device)
+                outp = model(img1, img2)
+                loss = disparity_loss(outp, disp, valid, max_disp, cfg.loss, cfg.seq_gamma)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if cfg.clip_grad > 0:
+                    nn.utils.clip_grad_norm_(model.parameters(), cfg.clip_grad)
+                lr = opt.param_groups[0]["lr"]
+                opt.step()
+                sched.step()
+                step += 1
+                loss_v = float(loss.detach())
+                secs = seconds0 + time.perf_counter() - t0
+                log.write(json.dumps({"step": step, "loss": loss_v, "lr": lr, "seconds": round(secs, 3)}) + "\n")
                 log.flush()
-                val = validate(step, secs)
-                bar.set_postfix(loss=f"{loss_v:.3f}", val_epe=f"{val.get('epe', math.nan):.2f}")
+                bar.set_postfix(loss=f"{loss_v:.3f}", lr=f"{lr:.2e}")
+                bar.update(1)
+                if step % cfg.ckpt_every == 0 or step == cfg.steps:
+                    _atomic_save(snapshot(step, secs), ckpt_path)
+                    saved_step = step
+                if cfg.val_every and step % cfg.val_every == 0 and step < cfg.steps:
+                    log.flush()
+                    val = validate(step, secs)
+                    bar.set_postfix(loss=f"{loss_v:.3f}", val_epe=f"{val.get('epe', math.nan):.2f}")
+        except KeyboardInterrupt:
+            if step > saved_step:  # keep what was trained: --resume continues from this step
+                log.flush()
+                _atomic_save(snapshot(step, seconds0 + time.perf_counter() - t0), ckpt_path)
+            raise
     secs = seconds0 + time.perf_counter() - t0
     final = snapshot(step, secs)
     _atomic_save(final, ckpt_path)

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from synth.errors import ConfigError
+from synth.errors import ConfigError, OutputError
 
 
 def disparity_to_depth(disp: npt.ArrayLike, calib: dict[str, Any]) -> np.ndarray:
@@ -74,9 +74,11 @@ def write_ply(path: str | Path, xyz: npt.ArrayLike, rgb: npt.ArrayLike) -> None:
         f.write(rec.tobytes())
 
 
-def colormap_png(path: str | Path, values: npt.ArrayLike, vmin: float, vmax: float, what: str, unit: str) -> dict[str, Any]:
+def colormap_png(path: str | Path, values: npt.ArrayLike, vmin: float, vmax: float, what: str, unit: str, *,
+                 sidecar_path: str | Path | None = None, image_name: str | None = None) -> dict[str, Any]:
     """Write ``values`` colour-mapped (OpenCV TURBO, vmin -> dark blue, vmax -> dark red; non-finite
-    -> black) and a JSON sidecar ``<path>.json`` with the scale; returns the sidecar data."""
+    -> black) and a JSON sidecar (``sidecar_path``, default ``<path>.json``) with the scale, naming
+    the image ``image_name`` (default: the file's name); returns the sidecar data."""
     a = np.asarray(values, dtype=np.float64)
     ok = np.isfinite(a)
     span = vmax - vmin if vmax > vmin else 1.0
@@ -85,9 +87,9 @@ def colormap_png(path: str | Path, values: npt.ArrayLike, vmin: float, vmax: flo
     bgr = cv2.applyColorMap(t, cv2.COLORMAP_TURBO)
     bgr[~ok] = 0
     if not cv2.imwrite(str(path), bgr):
-        raise ConfigError(f"could not write {path}")
-    side = {"image": Path(path).name, "quantity": what, "unit": unit, "colormap": "turbo (OpenCV COLORMAP_TURBO)",
+        raise OutputError(f"could not write {path}")
+    side = {"image": image_name or Path(path).name, "quantity": what, "unit": unit, "colormap": "turbo (OpenCV COLORMAP_TURBO)",
             "vmin": float(vmin), "vmax": float(vmax), "black": "no value (no GT or no prediction)",
             "mean": float(a[ok].mean()) if ok.any() else None, "median": float(np.median(a[ok])) if ok.any() else None}
-    Path(str(path) + ".json").write_text(json.dumps(side, indent=2) + "\n", encoding="utf-8")
+    Path(sidecar_path or str(path) + ".json").write_text(json.dumps(side, indent=2) + "\n", encoding="utf-8")
     return side

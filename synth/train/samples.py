@@ -13,13 +13,14 @@ everything here takes a list of roots; :func:`dataset_roots` expands a sweep fol
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from synth.errors import ConfigError
+from synth.errors import ConfigError, InputFileError
 from synth.io import read_pfm, read_png
 
 #: Mask names accepted by :func:`parse_masks` (``"all"`` is an alias of ``"finite"``).
@@ -83,13 +84,21 @@ def read_split(root: str | Path, split: str) -> list[Path]:
     """
     if split not in SPLIT_NAMES:
         raise ConfigError(f"split: {split!r} is not one of {', '.join(SPLIT_NAMES)}")
+    from synth.io.text import read_text_file
+
+    if not Path(root).is_dir():
+        raise ConfigError(f"dataset {root}: not a folder (expected a synth dataset root)")
     f = Path(root) / "splits" / f"{split}.txt"
-    if not f.is_file():
+    if not f.exists():
         raise ConfigError(f"split: {f} does not exist (is {root} a synth dataset root?)")
     folders = []
-    for line in f.read_text(encoding="utf-8").splitlines():
-        if line.strip():
-            folders.append((Path(root) / line.split()[0]).parent)
+    for lineno, line in enumerate(read_text_file(f, "split list").splitlines(), start=1):
+        parts = line.split()
+        if not parts:
+            continue
+        if os.path.isabs(parts[0]) or ".." in Path(parts[0]).parts:
+            raise InputFileError(f"{f}:{lineno}: expected 'left right disp' paths inside the dataset, got {line[:120]!r}")
+        folders.append((Path(root) / parts[0]).parent)
     return folders
 
 

@@ -1,0 +1,211 @@
+"""What the optics cost and how far the cheap defocus is from the thin-lens render.
+
+* :func:`camera_effect_costs`: seconds per full-resolution pair that each camera-lens effect adds
+  to the camera stage (each alone on an otherwise ideal lens, against the pinhole), on real
+  rendered passes of a sampled scene;
+* :func:`projector_effect_costs`: seconds the projector lens (prefiltered defocus, per-primary
+  slide warps) and the box pattern filter add to the projector pass of a full-resolution pair;
+* :func:`thin_lens_render_cost`: the thin lens rendered by Mitsuba's ``thinlens`` sensor
+  (``defocus: render``) against the pinhole render (whose defocus comes from the depth) at equal
+  render noise: the render noise of each (two seeds), and the samples and seconds the thin-lens
+  render needs to match the pinhole's noise (by the 1/√spp law from its measured noise);
+* :func:`depth_defocus_error`: the camera stage's depth-layered defocus (``defocus: depth``)
+  against a converged thin-lens render of a sampled scene with depth edges: the image error over
+  all lit pixels and within a few pixels of the depth edges, and the phase error.
+
+Run ``python -m synth.bench --only optics``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+#: the depth-edge band of :func:`depth_defocus_error`: pixels within this distance of a jump in
+#: depth larger than ``EDGE_JUMP_M``
+EDGE_RADIUS_PX = 4
+EDGE_JUMP_M = 0.05
+
+
+def _context(config: str, overrides: list[str]):
+    from synth.config import load_config
+    from synth.dataset.writer import GenerationContext, sample_seed
+    from synth.scene.sampler import sample_scene
+
+    cfg = load_config(config, overrides)
+    ctx = GenerationContext.build(cfg)
+    seed = sample_seed(cfg.seed, 0)
+    return ctx, sample_scene(ctx.scene_sampler_config(), seed), seed
+
+
+#: camera-lens effects, each alone on an ideal thin lens (everything else off)
+CAMERA_EFFECTS: dict[str, dict[str, Any]] = {
+    "diffraction + aberration blur (PSF)": {"diffraction": True, "blur_sigma_px": 0.35},
+    "lateral chromatic aberration": {"lateral_ca_ppm": (300.0, 0.0, -350.0)},
+    "vignetting (cos^4 + mechanical)": {"natural_vignetting": True, "vignetting": 0.08},
+    "distortion + OpenCV rectification": {"distortion": (-0.05, 0.02, 1e-4, -1e-4)},
+    "defocus from depth": {"defocus": "depth"},
+}
+_IDEAL_THIN = {"model": "thinlens", "diffraction": False, "blur_sigma_px": 0.0, "lateral_ca_ppm": (0.0, 0.0, 0.0),
+               "natural_vignetting": False, "vignetting": 0.0, "distortion": (0.0, 0.0, 0.0, 0.0), "defocus": "none"}
+
+
+def camera_effect_costs(config: str = "render_configs/paper.yaml", repeats: int = 2) -> dict[str, Any]:
+    """Seconds per pair of the camera stage (both cameras, noise on) for the pinhole, each effect
+    alone and the preset's own lens, on the passes of one rendered sample of ``config``."""
+    from synth.camera.pipeline import develop_pair, resolve_illuminant
+    from synth.rig.lens import CameraOpticsConfig
+    from synth.render.passes import render_sample
+
+    ctx, spec, seed = _context(config, [])
+    r = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed, lenses=ctx.cfg.camera.lenses())
+    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
+    depths = (r.gt[0].depth_m, r.gt[1].depth_m)
+    base = ctx.camera_setups()
+
+    def pair_s(optics: CameraOpticsConfig | None) -> float:
+        setups = base if optics is None else tuple(dataclasses.replace(s, optics=optics) for s in base)
+        times = []
+        for _ in range(repeats + 1):  # the first call builds the lens's kernels and maps (cached)
+            t0 = time.perf_counter()
+            develop_pair(r.projector, r.ambient, setups, ctx.cfg.ppn, illum, seed, r.projector_primaries, depths)
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times[1:]))
+
+    out = {"resolution": f"{ctx.rig.left.width_px}x{ctx.rig.left.height_px}",
+           "pinhole_s": pair_s(CameraOpticsConfig(model="pinhole"))}
+    out["effects_s"] = {name: pair_s(CameraOpticsConfig(**{**_IDEAL_THIN, **kw})) - out["pinhole_s"]
+                        for name, kw in CAMERA_EFFECTS.items()}
+    out["preset_lens_s"] = pair_s(None) - out["pinhole_s"]
+    return out
+
+
+def projector_effect_costs(config: str = "render_configs/paper.yaml") -> dict[str, Any]:
+    """Seconds of the projector pass of one pair (both cameras) with the preset's projector lens
+    and pattern filter, against a pinhole projector and against the point-lookup pattern."""
+    from synth.render.passes import render_sample
+
+    out: dict[str, Any] = {}
+    for name, sets in (("preset", []), ("pinhole projector", ["rig.projector.optics.model=pinhole"]),
+                       ("nearest pattern lookup", ["render.projector_filter=nearest"])):
+        ctx, spec, seed = _context(config, sets)
+        times = []
+        for k in range(2):  # the first render compiles the kernels
+            rr = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed + k,
+                               passes=("projector",), lenses=ctx.cfg.camera.lenses())
+            times.append(rr.timing_s["projector_s"])
+        out[name] = times[-1]
+        out["resolution"] = f"{ctx.rig.left.width_px}x{ctx.rig.left.height_px}"
+    return out
+
+
+def _projector_phase(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    from synth.bench.noise import _decode
+
+    return _decode(rgb)
+
+
+def _selected(ctx, gt, mod: np.ndarray) -> np.ndarray:
+    from synth.bench.noise import MODULATED_FRACTION
+
+    base = gt.lit & gt.nonoccluded & np.isfinite(gt.disparity_px)
+    return base & (mod > MODULATED_FRACTION * np.percentile(mod[base], 99)) if base.any() else base
+
+
+def _developed(ctx, spec, passes, gt, optics) -> np.ndarray:
+    """The left camera's linear rectified image, every random sensor term off."""
+    from synth.camera.pipeline import develop_camera, resolve_illuminant, temporal_noise_rng
+
+    s = ctx.camera_setups()[0]
+    s = dataclasses.replace(s, sensor=s.sensor.model_copy(update={"noise": False}), optics=optics)
+    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
+    proj, amb, prim = passes
+    return develop_camera(proj, amb, s, ctx.cfg.ppn, illum, temporal_noise_rng(0, 0), prim, 0.25, gt.depth_m)
+
+
+def thin_lens_render_cost(config: str = "render_configs/default.yaml", spp_factor: int = 4) -> dict[str, Any]:
+    """Render noise (two seeds, linear projector pass, phase RMS) and seconds of the projector pass
+    of the pinhole camera render (the preset) and of the camera's thin lens rendered by Mitsuba
+    (``defocus: render``, multi-jittered sampler and point-lookup pattern: the aperture needs
+    random samples) at the preset's samples and ``spp_factor`` times them."""
+    from synth.bench.noise import _wrapped
+    from synth.render.passes import render_sample
+
+    def measure(sets: list[str]) -> dict[str, Any]:
+        ctx, spec, seed = _context(config, sets)
+        rr = [render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed + k,
+                            passes=("projector",), lenses=ctx.cfg.camera.lenses()) for k in range(2)]
+        phi = [_projector_phase(x.projector[0]) for x in rr]
+        sel = _selected(ctx, rr[0].gt[0], phi[0][1])
+        return {"spp": ctx.cfg.render.projector_spp, "noise_rad": float(np.sqrt(np.mean(_wrapped(phi[0][0] - phi[1][0])[sel] ** 2))),
+                "seconds": rr[1].timing_s["projector_s"]}
+
+    ctx, _, _ = _context(config, [])
+    spp = ctx.cfg.render.projector_spp
+    thin = ["camera.optics.defocus=render", "render.projector_sampler=multijitter", "render.projector_filter=nearest"]
+    out = {"pinhole": measure([]), "thin_lens": measure(thin),
+           "thin_lens_more": measure([*thin, f"render.projector_spp={spp * spp_factor}"])}
+    t = out["thin_lens_more"]
+    need = t["spp"] * (t["noise_rad"] / out["pinhole"]["noise_rad"]) ** 2
+    out["thin_lens_spp_for_pinhole_noise"] = need
+    out["thin_lens_seconds_for_pinhole_noise"] = t["seconds"] * need / t["spp"]
+    out["cost_ratio_at_equal_noise"] = out["thin_lens_seconds_for_pinhole_noise"] / out["pinhole"]["seconds"]
+    return out
+
+
+def depth_defocus_error(config: str = "render_configs/default.yaml", reference_spp: int = 256) -> dict[str, Any]:
+    """The depth-layered defocus of the camera stage against a thin-lens render at
+    ``reference_spp`` (multi-jittered, point-lookup pattern) of the first sampled scene of
+    ``config``; both through the same camera stage with the noise off and the rest of the lens
+    as configured. Errors relative to the mean lit signal."""
+    from synth.bench.noise import _wrapped
+    from synth.render.passes import render_projector_crop, render_sample
+
+    ctx, spec, seed = _context(config, [])
+    lens = ctx.cfg.camera.lenses()[0]
+    if not lens.thin_lens:
+        raise ValueError(f"{config}: camera.optics is not a thin lens; nothing to compare")
+    r = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed, passes=("projector",),
+                      lenses=ctx.cfg.camera.lenses())
+    gt = r.gt[0]
+    w, h = ctx.rig.left.width_px, ctx.rig.left.height_px
+    rendered_lens = lens.model_copy(update={"defocus": "render"})
+    ref_cfg = ctx.cfg.render.model_copy(update={"projector_spp": reference_spp, "projector_sampler": "multijitter",
+                                                "projector_filter": "nearest"})
+    t0 = time.perf_counter()
+    ref = render_projector_crop(spec, ctx.rig, ctx.projector_image, ctx.spectra, ref_cfg, seed + 3, (0, 0, w, h),
+                                lenses=(rendered_lens, rendered_lens))
+    ref_s = time.perf_counter() - t0
+    zero = np.zeros_like(ref)
+    # the thin-lens render already holds the defocus: the camera stage adds the rest of the lens
+    ref_img = _developed(ctx, spec, (ref, zero, None), gt, rendered_lens)
+    dep_img = _developed(ctx, spec, (r.projector[0], zero, None), gt, lens)
+    lit = gt.lit & np.isfinite(gt.depth_m)
+    z = np.where(np.isfinite(gt.depth_m), gt.depth_m, 1e3)
+    jump = np.zeros_like(lit)
+    jump[:, 1:] |= np.abs(np.diff(z, axis=1)) > EDGE_JUMP_M
+    jump[1:, :] |= np.abs(np.diff(z, axis=0)) > EDGE_JUMP_M
+    import cv2
+
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * EDGE_RADIUS_PX + 1,) * 2)
+    edge = cv2.dilate(jump.astype(np.uint8), k) > 0
+    a, b = dep_img.linear.astype(np.float64), ref_img.linear.astype(np.float64)
+    scale = float(np.mean(b[lit]))
+    diff = np.sqrt(np.mean((a - b) ** 2, axis=-1)) / scale
+
+    def rms(m: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(diff[m] ** 2))) if m.any() else float("nan")
+
+    sel = _selected(ctx, gt, ref_img.ppn.modulation.astype(np.float64))
+    dphi = _wrapped(dep_img.ppn.phase_rad.astype(np.float64) - ref_img.ppn.phase_rad.astype(np.float64))
+    return {
+        "resolution": f"{w}x{h}", "reference_spp": reference_spp, "reference_s": ref_s,
+        "image_rel_rms_lit": rms(lit), "image_rel_rms_edges": rms(lit & edge), "image_rel_rms_away_from_edges": rms(lit & ~edge),
+        "edge_pixels": int((lit & edge).sum()), "lit_pixels": int(lit.sum()),
+        "phase_rms_rad": float(np.sqrt(np.mean(dphi[sel] ** 2))) if sel.any() else math.nan,
+        "phase_rms_rad_edges": float(np.sqrt(np.mean(dphi[sel & edge] ** 2))) if (sel & edge).any() else math.nan,
+    }

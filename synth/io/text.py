@@ -1,0 +1,93 @@
+"""Text inputs (YAML, JSON, split lists) read with errors that name the file.
+
+Every reader here raises :class:`~synth.errors.InputFileError` (exit code 2 in the CLI) for a
+path that is missing or a folder, cannot be read, is not UTF-8 text, or does not parse; the
+message starts with the path, e.g. ``out/ds/samples/000000/meta.json: not valid JSON (line 3
+column 1: Expecting value)``.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from synth.errors import InputFileError
+
+
+def os_reason(exc: OSError) -> str:
+    """``"Permission denied (EACCES)"``: the reason of an OS error with its errno name."""
+    code = errno.errorcode.get(exc.errno, "") if exc.errno is not None else ""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return reason + (f" ({code})" if code else "")
+
+
+def read_bytes_file(path: str | os.PathLike[str], what: str = "file") -> bytes:
+    """The bytes of ``path``; a missing path, a folder or a read error is an :class:`InputFileError`."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputFileError(f"{p}: is a folder, expected a {what}")
+    try:
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise InputFileError(f"{p}: no such {what}") from None
+    except OSError as exc:
+        raise InputFileError(f"{p}: cannot read: {os_reason(exc)}") from None
+
+
+def read_text_file(path: str | os.PathLike[str], what: str = "file") -> str:
+    """``path`` decoded as UTF-8 (a leading BOM is dropped); bytes that are not UTF-8 name the
+    offset of the first bad byte."""
+    data = read_bytes_file(path, what)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{Path(path)}: not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r}); "
+                             f"expected a {what}") from None
+
+
+def read_json_file(path: str | os.PathLike[str], what: str = "JSON file") -> Any:
+    """The JSON value in ``path`` (empty, truncated or malformed files are refused)."""
+    text = read_text_file(path, what)
+    if not text.strip():
+        raise InputFileError(f"{Path(path)}: empty file, expected a {what}")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputFileError(f"{Path(path)}: not valid JSON (line {exc.lineno} column {exc.colno}: {exc.msg}); "
+                             f"the file is truncated or corrupt") from None
+
+
+def read_json_mapping(path: str | os.PathLike[str], what: str = "JSON file") -> dict[str, Any]:
+    """:func:`read_json_file` of a file whose top level must be an object."""
+    data = read_json_file(path, what)
+    if not isinstance(data, dict):
+        raise InputFileError(f"{Path(path)}: expected a JSON object at the top level, got {type(data).__name__}")
+    return data
+
+
+def read_yaml_file(path: str | os.PathLike[str], what: str = "YAML file") -> Any:
+    """The YAML value in ``path``, read with ``yaml.safe_load`` only (``None`` for an empty
+    document; the callers decide whether that is allowed)."""
+    import yaml
+
+    text = read_text_file(path, what)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        detail = " ".join(str(exc).split())
+        raise InputFileError(f"{Path(path)}: not valid YAML: {detail}") from None
+
+
+def require_key(data: Any, path: str | os.PathLike[str], *keys: str) -> Any:
+    """``data[k0][k1]...`` of a file's parsed content; a missing key or a non-mapping on the way
+    is an :class:`InputFileError` naming the file and the key path."""
+    cur = data
+    for i, k in enumerate(keys):
+        if not isinstance(cur, dict) or k not in cur:
+            raise InputFileError(f"{Path(path)}: no key {'.'.join(keys[: i + 1])!r}; the file is incomplete or not "
+                                 f"written by synth")
+        cur = cur[k]
+    return cur
