@@ -12,7 +12,7 @@ from synth.scene.families import OBJECT_FAMILIES, family_params, sample_family_s
 from synth.scene.layouts import LAYOUTS
 from synth.scene.sampler import SceneSamplerConfig, sample_scene
 from synth.scene.spec import load_scene, save_scene, scene_to_yaml
-from synth.scene.stats import dataset_scene_specs, scene_statistics
+from synth.scene.stats import dataset_scene_specs, format_statistics, scene_statistics
 
 TAN_X, TAN_Y, BASELINE_M = 960 / 2048, 600 / 2048, 0.165
 GEOMETRIC_FAMILIES = ["primitive", "blob", "thin", "container", "box_stack"]
@@ -151,7 +151,7 @@ def test_config_errors_name_the_key():
     assert set(GEOMETRIC_FAMILIES) | {"mesh_folder"} == set(OBJECT_FAMILIES)
 
 
-def test_scene_statistics_and_stats_command(tmp_path, capsys):
+def test_scene_statistics_and_stats_command(tmp_path):
     from synth.commands import stats as stats_cmd
 
     specs = [sample_scene(SceneSamplerConfig(layout=lay), s) for lay in ("room", "bin") for s in range(3)]
@@ -164,8 +164,25 @@ def test_scene_statistics_and_stats_command(tmp_path, capsys):
     assert sum(st["illuminants"].values()) == 6
     assert st["ambient_ratio_to_projector"]["min"] >= 0.03 * 0.999
     assert scene_statistics(dataset_scene_specs(tmp_path)) == st
-    import argparse
-
-    assert stats_cmd.run(argparse.Namespace(dataset=tmp_path, json=False)) == 0
-    out = capsys.readouterr().out
+    out = format_statistics(st)
     assert "scenes: 6" in out and "material_kinds" in out and "illuminants" in out
+    # scene.yaml files without ground truth are not a dataset: the command says so and names the folder
+    from synth.cli import build_parser
+
+    with pytest.raises(ConfigError, match="no complete samples"):
+        stats_cmd.run(build_parser().parse_args(["stats", str(tmp_path)]))
+
+
+def test_the_order_of_a_mapping_does_not_change_the_scene():
+    """object_families / ambient_setups are mappings: the same weights in another key order (as a
+    hand-written YAML, a --set override or a re-read config.yaml may give them) draw the same
+    scene from the same seed (found: a --set of an unrelated key reordered them and changed
+    every sampled scene)."""
+    from synth.scene.sampler import SceneSamplerConfig, sample_scene
+
+    a = SceneSamplerConfig(object_families={"primitive": 3.0, "blob": 1.0, "thin": 1.0, "container": 1.0, "box_stack": 1.0},
+                           ambient_setups={"constant": 2.0, "window": 1.0, "area": 1.0, "spot": 1.0})
+    b = SceneSamplerConfig(object_families={"box_stack": 1.0, "container": 1.0, "thin": 1.0, "blob": 1.0, "primitive": 3.0},
+                           ambient_setups={"spot": 1.0, "area": 1.0, "window": 1.0, "constant": 2.0})
+    for seed in (1, 2, 3):
+        assert sample_scene(a, seed).model_dump() == sample_scene(b, seed).model_dump()

@@ -8,7 +8,9 @@ writes (linear passes, GT, calib.txt, meta.json, scene.yaml, dataset.json), with
 * the projector pass of each camera is the default pattern, mapped through the rig geometry
   (camera pixel -> point on the plane -> projector pixel, bilinear lookup), scaled like the
   sensor's calibration point (a white plane at 1 m ≈ 7e17 photons s^-1 m^-2 sr^-1), times the
-  reflectance, with 5 % multiplicative noise standing in for low-spp Monte Carlo noise;
+  reflectance, with 5 % multiplicative noise standing in for low-spp Monte Carlo noise, split
+  by primary (each primary's light in its camera-channel shares) and stored as ``generate``
+  stores it (the default encoding and primary split);
 * the ambient pass is a smooth gradient at about 10 % of the projector pass (≈ 5e16);
 * GT is the closed form of the plane (disparity f·B/Z, depth Z, all-true masks, normals -z).
 
@@ -43,7 +45,7 @@ def _fabricate_dataset(root: Path, seed: int = 0) -> Path:
     """A one-sample dataset at 1920x1200 (see the module doc); returns its folder."""
     import cv2
 
-    from synth.config import GenerateConfig, config_to_dict, save_config
+    from synth.config import config_to_dict, save_config
     from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, ndisp_for, rebuild_manifest, write_json
     from synth.io import write_calib, write_exr, write_mask_png, write_pfm
     from synth.rig.pattern import make_pattern
@@ -51,7 +53,13 @@ def _fabricate_dataset(root: Path, seed: int = 0) -> Path:
     from synth.scene.analytic import plane_scene
     from synth.scene.spec import save_scene
 
-    cfg = GenerateConfig()
+    from synth.config import config_from_dict
+    from synth.dataset.writer import GenerationContext
+    from synth.io.passes import write_pass
+
+    cfg = config_from_dict({"rig": {"resolution_scale": 1.0}})  # the built-in defaults at full resolution
+    ctx = GenerationContext.build(cfg)
+    shares = ctx.primary_channel_shares  # [k, c]
     pattern = make_pattern(cfg.pattern)
     rig = build_rig(cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
     assert (rig.left.width_px, rig.left.height_px) == (WIDTH_PX, HEIGHT_PX)
@@ -67,11 +75,15 @@ def _fabricate_dataset(root: Path, seed: int = 0) -> Path:
         uv = rig.projector.project(pts).astype(np.float32)
         drive = cv2.remap(pattern.rgb, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         d2 = np.sum((pts - np.asarray(rig.projector.centre_m)) ** 2, -1)  # inverse-square falloff
-        proj = drive * (WHITE_AT_1M_PHOTONS * REFLECTANCE * PLANE_Z_M**2 / d2)[..., None]
-        proj *= 1.0 + 0.05 * rng.standard_normal(proj.shape)
+        light = drive * (WHITE_AT_1M_PHOTONS * REFLECTANCE * PLANE_Z_M**2 / d2)[..., None]  # per primary
+        light *= 1.0 + 0.05 * rng.standard_normal(light.shape)
+        # each primary's light split into the camera channels in its shares (a neutral plane)
+        prim = (np.clip(light, 0, None).transpose(2, 0, 1)[..., None] * shares[:, None, None, :]).astype(np.float32)
         amb = AMBIENT_PHOTONS * (0.8 + 0.4 * (u / WIDTH_PX))[..., None] * np.array([0.9, 1.0, 0.8])
-        write_exr(folder / f"proj{i}.exr", {"RGB": np.clip(proj, 0, None).astype(np.float32)})
-        write_exr(folder / f"amb{i}.exr", {"RGB": amb.astype(np.float32)})
+        ex = cfg.export
+        write_pass(folder / f"proj{i}.exr", prim.astype(np.float64).sum(axis=0).astype(np.float32), prim,
+                   ex.pass_encoding, **ctx.pass_split())
+        write_pass(folder / f"amb{i}.exr", amb.astype(np.float32), None, ex.pass_encoding)
         disp = rig.depth_to_disparity(depth).astype(np.float32)
         write_pfm(folder / f"disp{i}.pfm", disp)
         write_exr(folder / f"depth{i}.exr", {"Z": depth})

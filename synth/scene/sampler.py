@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from synth.config_base import StrictModel, validation_error_to_config_error
 from synth.errors import ConfigError
@@ -145,6 +145,14 @@ class SceneSamplerConfig(StrictModel):
     projector_image_area_1m_m2: float = Field(0.390625, gt=0.0, description="from the rig: A_1m")
     projector_centre_m: tuple[float, float, float] = Field((0.0825, 0.0, 0.0), description="from the rig")
     pattern_mean_drive: tuple[float, float, float] = Field((0.5, 0.5, 0.5), description="from the pattern: a_k")
+
+    @field_validator("object_families", "ambient_setups", "family_params", mode="after")
+    @classmethod
+    def _canonical_order(cls, v: dict) -> dict:
+        """A mapping means the same whatever its key order (YAML, ``--set`` and a re-read config
+        may order it differently), so the weighted draws see it sorted by key: the same config
+        and seed give the same scene."""
+        return dict(sorted(v.items()))
 
     @model_validator(mode="after")
     def _check_ranges(self) -> SceneSamplerConfig:
