@@ -177,13 +177,13 @@ def depth_defocus_error(config: str = "render_configs/default.yaml", reference_s
     ref_cfg = ctx.cfg.render.model_copy(update={"projector_spp": reference_spp, "projector_sampler": "multijitter",
                                                 "projector_filter": "nearest"})
     t0 = time.perf_counter()
-    ref = render_projector_crop(spec, ctx.rig, ctx.projector_image, ctx.spectra, ref_cfg, seed + 3, (0, 0, w, h),
-                                lenses=(rendered_lens, rendered_lens))
+    ref, ref_prim = render_projector_crop(spec, ctx.rig, ctx.projector_image, ctx.spectra, ref_cfg, seed + 3,
+                                          (0, 0, w, h), lenses=(rendered_lens, rendered_lens), with_primaries=True)
     ref_s = time.perf_counter() - t0
     zero = np.zeros_like(ref)
     # the thin-lens render already holds the defocus: the camera stage adds the rest of the lens
-    ref_img = _developed(ctx, spec, (ref, zero, None), gt, rendered_lens)
-    dep_img = _developed(ctx, spec, (r.projector[0], zero, None), gt, lens)
+    ref_img = _developed(ctx, spec, (ref, zero, ref_prim), gt, rendered_lens)
+    dep_img = _developed(ctx, spec, (r.projector[0], zero, r.projector_primaries[0]), gt, lens)
     lit = gt.lit & np.isfinite(gt.depth_m)
     z = np.where(np.isfinite(gt.depth_m), gt.depth_m, 1e3)
     jump = np.zeros_like(lit)
@@ -193,7 +193,7 @@ def depth_defocus_error(config: str = "render_configs/default.yaml", reference_s
 
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * EDGE_RADIUS_PX + 1,) * 2)
     edge = cv2.dilate(jump.astype(np.uint8), k) > 0
-    a, b = dep_img.linear.astype(np.float64), ref_img.linear.astype(np.float64)
+    a, b = dep_img.linear_rgb.astype(np.float64), ref_img.linear_rgb.astype(np.float64)
     scale = float(np.mean(b[lit]))
     diff = np.sqrt(np.mean((a - b) ** 2, axis=-1)) / scale
 

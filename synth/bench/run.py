@@ -420,23 +420,44 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     names = args.only or list(BENCHMARKS)
+    for name in names:
+        BENCHMARKS.get_method(name, key="--only")  # an unknown name fails before anything runs
     rows: list[Row] = []
+    failed: list[str] = []
+    info = machine_info()
+
+    def write() -> str:
+        # after every section: a later section that fails or is interrupted keeps the earlier figures
+        clean = [{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()} for r in rows]
+        (args.out / "bench.json").write_text(json.dumps({"machine": info, "rows": clean, "failed_sections": failed},
+                                                        indent=2) + "\n")
+        md = to_markdown(clean, info)
+        (args.out / "bench.md").write_text(md)
+        return md
+
     with tempfile.TemporaryDirectory(prefix="synth-bench-") as tmpd:
         for name in names:
             fn = BENCHMARKS.get_method(name, key="--only")
             t0 = time.perf_counter()
             print(f"[bench] {name} ...", file=sys.stderr, flush=True)
-            section = fn(Path(tmpd), args.quick)
+            try:
+                section = fn(Path(tmpd), args.quick)
+            except Exception:
+                import traceback
+
+                traceback.print_exc()
+                failed.append(name)
+                print(f"[bench] {name} FAILED (the other sections go on)", file=sys.stderr, flush=True)
+                continue
             for r in section:
                 r.setdefault("section", name)
             rows += section
+            write()
             print(f"[bench] {name} done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-    info = machine_info()
-    clean = [{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()} for r in rows]
-    (args.out / "bench.json").write_text(json.dumps({"machine": info, "rows": clean}, indent=2) + "\n")
-    md = to_markdown(clean, info)
-    (args.out / "bench.md").write_text(md)
-    print(md)
+    print(write())
+    if failed:
+        print(f"[bench] failed sections: {', '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -207,11 +207,14 @@ def _camera_light(mi, scene, texture, renders, i: int, spp: int, seed: int, stre
 
 def render_projector_crop(spec, rig: StereoRig, pattern_rgb: np.ndarray, spectra: SpectralInputs, cfg: RenderConfig,
                           seed: int, crop_px: tuple[int, int, int, int], camera: int = 0,
-                          lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None) -> np.ndarray:
+                          lenses: tuple[CameraOpticsConfig, CameraOpticsConfig] | None = None,
+                          with_primaries: bool = False):
     """The projector pass of one camera over the crop ``(x0, y0, width, height)`` (pixels of the
     full image), float32 [height, width, 3], as :func:`render_sample` renders it with ``cfg``
     (the same Monte Carlo samples as the full render where the sampler is per pixel): a cheap
-    converged reference at many samples per pixel (:mod:`synth.bench.noise`)."""
+    converged reference at many samples per pixel (:mod:`synth.bench.noise`). With
+    ``with_primaries``: ``(pass, its split by primary float32 [3, height, width, 3])``, which a
+    camera with per-primary exposure gains (the DLP colour sequence) needs."""
     mi = mitsuba()
     split_indirect = cfg.projector_indirect_spp is not None and cfg.projector_max_depth > 2
     d = compile_scene(spec, rig, pattern_rgb, spectra, "projector", spp=cfg.projector_spp,
@@ -223,9 +226,9 @@ def render_projector_crop(spec, rig: StereoRig, pattern_rgb: np.ndarray, spectra
         texture.set_box(0.5 * rig.projector.fx_px / rig.left.fx_px / math.sqrt(cfg.projector_spp))
     scene = mi.load_dict(d)
     renders = light_pass_renders(spec, spectra, "projector", cfg.projector_spectral)
-    total, _ = _camera_light(mi, scene, texture, renders, camera, cfg.projector_spp, seed, 1,
-                             _indirect(mi, cfg) if split_indirect else None)
-    return total
+    total, split = _camera_light(mi, scene, texture, renders, camera, cfg.projector_spp, seed, 1,
+                                 _indirect(mi, cfg) if split_indirect else None)
+    return (total, split) if with_primaries else total
 
 
 def render_sample(
