@@ -167,7 +167,7 @@ scene:
   # a key of synth.scene.layouts.LAYOUTS: room (wall + support), table, bin
   layout: room
   # object family -> relative weight (keys of synth.scene.families.OBJECT_FAMILIES)
-  object_families: {blob: 1.0, box_stack: 1.0, container: 1.0, primitive: 3.0, thin: 1.0}
+  object_families: {primitive: 3.0, blob: 1.0, thin: 1.0, container: 1.0, box_stack: 1.0}
   # per-family parameters (e.g. mesh_folder: {folder: ...})
   family_params: {}
   # clutter: objects' bounding spheres may interpenetrate by this fraction of the sum of their
@@ -205,7 +205,7 @@ scene:
   # depth of the ratio's reference point on the projector axis
   ambient_reference_z_m: 1.0
   # ambient setup -> weight (keys of synth.scene.lights.AMBIENT_SETUPS)
-  ambient_setups: {area: 1.0, constant: 2.0, spot: 1.0, window: 1.0}
+  ambient_setups: {constant: 2.0, window: 1.0, area: 1.0, spot: 1.0}
   # from the rig: P_k
   projector_power_w: [0.35, 0.45, 0.3]
   # from the rig: A_1m

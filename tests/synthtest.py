@@ -56,7 +56,15 @@ def start_paused_generate(args: list[str], pause_dir: Path) -> subprocess.Popen:
     env = {**os.environ, "SYNTH_TEST_PAUSE_BEFORE_RENAME": str(pause_dir)}
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p)
     return subprocess.Popen([sys.executable, "-m", "synth.cli", "generate", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+                            preexec_fn=_sigint_as_in_a_terminal)
+
+
+def _sigint_as_in_a_terminal() -> None:
+    """In the child before exec: SIGINT back to its default. A test suite started in the
+    background by a non-interactive shell (``pytest &``, ``nohup``) inherits SIGINT ignored,
+    and Python then never turns a Ctrl-C into KeyboardInterrupt; a user's terminal delivers it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @contextlib.contextmanager

@@ -192,6 +192,15 @@ def terminate_pool(pool) -> None:
     seconds for a large sample. A half-written sample stays a ``.tmp-*`` folder, which
     ``--resume`` removes."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
+    # The call queue's feeder thread may be blocked writing a task into the pipe of a worker that
+    # never reads it again; joining it at shutdown or at exit would then hang for ever
+    # (CPython gh-94777). The tasks are dropped anyway.
+    call_queue = getattr(pool, "_call_queue", None)
+    if call_queue is not None:
+        try:
+            call_queue.cancel_join_thread()
+        except (AttributeError, OSError, ValueError):
+            pass
     terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
     pool.shutdown(wait=False, cancel_futures=True)
     if terminate is not None:

@@ -148,11 +148,15 @@ class SceneSamplerConfig(StrictModel):
 
     @field_validator("object_families", "ambient_setups", "family_params", mode="after")
     @classmethod
-    def _canonical_order(cls, v: dict) -> dict:
+    def _canonical_order(cls, v: dict, info) -> dict:
         """A mapping means the same whatever its key order (YAML, ``--set`` and a re-read config
-        may order it differently), so the weighted draws see it sorted by key: the same config
-        and seed give the same scene."""
-        return dict(sorted(v.items()))
+        may order it differently), so the weighted draws see it in one canonical order: that of
+        the registry (:data:`OBJECT_FAMILIES`, :data:`AMBIENT_SETUPS`; the order of the built-in
+        defaults, so their scenes are those of earlier versions), names it does not hold after
+        them by name (the range check rejects those). The same config and seed give the same scene."""
+        reg = AMBIENT_SETUPS if info.field_name == "ambient_setups" else OBJECT_FAMILIES
+        rank = {name: i for i, name in enumerate(reg)}
+        return dict(sorted(v.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0])))
 
     @model_validator(mode="after")
     def _check_ranges(self) -> SceneSamplerConfig:
