@@ -199,9 +199,11 @@ scene:
   texture_kinds: [checker, stripes, text, noise]
   # texture tile size (log-uniform)
   texture_period_m: [0.01, 0.1]
-  # ambient/projector irradiance ratio at the reference point (log-uniform; definition in
-  # synth.scene.lights); None: use ambient_radiance_range_w_m2_sr_nm for a constant environment
-  ambient_ratio_range: [0.03, 0.3]
+  # ambient/projector ratio of the camera's response (QE-weighted, summed over the channels) on a
+  # white surface at the reference point (log-uniform; definition in synth.scene.lights): 0.02 a
+  # dim lab, ~0.3 an office, > 1 daylight from a window; None: use
+  # ambient_radiance_range_w_m2_sr_nm for a constant environment
+  ambient_ratio_range: [0.02, 3.0]
   # depth of the ratio's reference point on the projector axis
   ambient_reference_z_m: 1.0
   # ambient setup -> weight (keys of synth.scene.lights.AMBIENT_SETUPS)
@@ -214,6 +216,10 @@ scene:
   projector_centre_m: [0.0825, 0.0, 0.0]
   # from the pattern: a_k
   pattern_mean_drive: [0.5, 0.5, 0.5]
+  # from the rig: the QE table the ambient ratio is weighted by
+  camera_qe: camera_qe_imx249_approx
+  # from the rig: the primaries' SPD table
+  projector_spds: projector_led_approx
 render:
   # samples per pixel, projector pass (per render)
   projector_spp: 16

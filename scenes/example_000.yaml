@@ -131,8 +131,8 @@ shapes:
 ambient:
   kind: constant
   illuminant: FL2
-  radiance_w_m2_sr_nm: 0.000389974513
+  radiance_w_m2_sr_nm: 0.0022128644
   lights: []
-  ratio_to_projector: 0.161855496
+  ratio_to_projector: 0.783325527
   reference_z_m: 1.0
 notes: sampled by synth.scene_spec.sample_scene(seed=0), layout room

@@ -130,6 +130,11 @@ def test_manifest_splits_follow_the_configured_ratios(reference: Path, tmp_path:
         index = int(Path(left).parent.name)
         assert split_of(cfg.seed, index, (1, 1, 1)) == name
         assert (left, right, disp) == tuple(f"samples/{index:06d}/{f}" for f in ("im0.png", "im1.png", "disp0.pfm"))
+    # 3 samples fill one of each split under 6:2:2 too (the first indices of a block take one of
+    # every split), so only a ratio without a test split tells the configured ratios were used
+    cfg_no_test = load_config(reference / "config.yaml", ["export.split_ratios=[1,2,0]"])
+    assert rebuild_manifest(ds, cfg_no_test)["splits"] == {"train": 1, "val": 2, "test": 0}
+    assert (ds / "splits" / "test.txt").read_text().split() == []
 
 
 # ---------------------------------------------------------------------------------------------

@@ -39,13 +39,15 @@ def _patch(img, u, v, half=2):
     return img[v - half : v + half + 1, u - half : u + half + 1].reshape(-1, 3).astype(np.float64)
 
 
-@pytest.mark.parametrize("setup, ratio", [("constant", 0.1), ("spot", 0.25), ("window", 0.05)])
-def test_ambient_ratio_on_white_plane(rig, spectral_inputs, setup, ratio):
-    """White Lambertian plane at the reference depth, uniform pattern of drive a: the irradiances
-    recovered from the two passes' camera responses at the reference point have the configured
-    ratio (synth.scene.lights: E_proj = Σ P_k a / (A_1m z²), E_amb = ∫S dλ · Σ level·geometry)."""
+@pytest.mark.parametrize("setup, ratio, illuminant", [("constant", 0.1, "A"), ("spot", 0.25, "A"), ("window", 0.05, "A"),
+                                                     ("constant", 0.1, "D65"), ("constant", 1.5, "FL11")])
+def test_ambient_ratio_on_white_plane(rig, spectral_inputs, setup, ratio, illuminant):
+    """White Lambertian plane at the reference depth, uniform pattern of drive a: the ratio of
+    the camera's responses (ambient pass over projector pass, R + G + B, at the reference point)
+    is the configured ratio whatever the illuminant (synth.scene.lights), and the projector's
+    irradiance is the closed form Σ P_k a / (A_1m z²)."""
     cfg = SceneSamplerConfig(ambient_setups={setup: 1.0}, ambient_ratio_range=(ratio, ratio),
-                             ambient_illuminants=["A"], pattern_mean_drive=(A_DRIVE,) * 3,
+                             ambient_illuminants=[illuminant], pattern_mean_drive=(A_DRIVE,) * 3,
                              projector_power_w=rig.projector.power_w,
                              projector_image_area_1m_m2=rig.projector.image_plane_area_m2,
                              projector_centre_m=rig.projector.centre_m)
@@ -57,18 +59,17 @@ def test_ambient_ratio_on_white_plane(rig, spectral_inputs, setup, ratio):
     ref = reference_point(cfg)
     u, v = np.rint(rig.left.project(ref[None])[0]).astype(int)
     w, wl = _weights(spectral_inputs), spectral_inputs.wavelength_nm
-    _, s = illuminant_sd("A")
-    s_hat = s / np.trapezoid(s, wl)
     pk = np.asarray(rig.projector.power_w)
     p_hat = spectral_inputs.projector_spd @ pk / pk.sum()
     resp_amb = _patch(r.ambient[0], u, v).mean(axis=0).sum()
     resp_proj = _patch(r.projector[0], u, v).mean(axis=0).sum()
-    e_amb = resp_amb * math.pi / RHO / np.trapezoid(s_hat[:, None] * w, wl, axis=0).sum()
     e_proj = resp_proj * math.pi / RHO / np.trapezoid(p_hat[:, None] * w, wl, axis=0).sum()
     e_proj_expected = float(pk.sum() * A_DRIVE / rig.projector.image_plane_area_m2)
-    print(f"{setup}: measured ratio {e_amb / e_proj:.4f} (configured {ratio}), E_proj {e_proj:.4f} vs {e_proj_expected:.4f} W/m2")
+    print(f"{setup}/{illuminant}: response ratio {resp_amb / resp_proj:.4f} (configured {ratio}), "
+          f"E_proj {e_proj:.4f} vs {e_proj_expected:.4f} W/m2")
     assert e_proj == pytest.approx(e_proj_expected, rel=5e-3)
-    assert e_amb / e_proj == pytest.approx(ratio, rel=0.05)
+    # measured within 0.6 % (the ambient pass's Monte Carlo noise at 64 spp on the spot setup)
+    assert resp_amb / resp_proj == pytest.approx(ratio, rel=0.02)
 
 
 def test_checker_texture_ratio_between_cells(rig, spectral_inputs):

@@ -162,7 +162,8 @@ def test_scene_statistics_and_stats_command(tmp_path):
     assert sum(st["shape_roles"].values()) == sum(len(s.shapes) for s in specs)
     assert st["shape_kinds"]["open_box"] == 3
     assert sum(st["illuminants"].values()) == 6
-    assert st["ambient_ratio_to_projector"]["min"] >= 0.03 * 0.999
+    lo, hi = SceneSamplerConfig().ambient_ratio_range
+    assert lo * 0.999 <= st["ambient_ratio_to_projector"]["min"] <= st["ambient_ratio_to_projector"]["max"] <= hi * 1.001
     assert scene_statistics(dataset_scene_specs(tmp_path)) == st
     out = format_statistics(st)
     assert "scenes: 6" in out and "material_kinds" in out and "illuminants" in out

@@ -246,6 +246,8 @@ class GenerationContext:
                 "projector_image_area_1m_m2": self.rig.projector.image_plane_area_m2,
                 "projector_centre_m": tuple(self.rig.projector.centre_m),
                 "pattern_mean_drive": tuple(float(x) for x in self.pattern.rgb.mean(axis=(0, 1))),
+                "camera_qe": self.cfg.rig.camera_qe,
+                "projector_spds": self.cfg.rig.projector.spds,
             }
         )
 

@@ -2,10 +2,13 @@
 split of the projector pass.
 
 A pass file holds the camera-channel image ``RGB`` (QE-weighted photon radiance, photons s⁻¹ m⁻²
-sr⁻¹) and, for the projector pass, the light of the red and green primaries as the layers
-``primary_r`` and ``primary_g`` (the blue primary's is ``RGB - primary_r - primary_g``: three
-layers carry the three primaries without storing their sum twice). Sweeps re-scale the primaries
-(DLP colour sequence, per-primary gains) without a render.
+sr⁻¹) and, for the projector pass, the light of each primary (:data:`PRIMARY_SPLITS`,
+``export.primary_split``): ``shares`` (the default) stores the red and green primaries' light
+summed over the channels as the one-channel layers ``share_r``, ``share_g`` and splits each
+channel by the primaries' channel shares on reading (exact where the reflectance is constant
+across each LED line); ``channels`` stores them per channel as ``primary_r``, ``primary_g``. In
+both the blue primary is the remainder, so the split always sums to ``RGB``. Sweeps re-scale the
+primaries (DLP colour sequence, per-primary gains) without a render.
 
 Encodings (:data:`PASS_ENCODINGS`, ``export.pass_encoding``):
 

@@ -23,7 +23,14 @@ import numpy as np
 from synth.rig import spectra
 from synth.errors import ConfigError
 from synth.scene.families import family_params, sample_family_shape
-from synth.scene.lights import AMBIENT_SETUPS, levels_for_ratio, light_irradiance_factor, projector_irradiance_w_m2
+from synth.scene.lights import (
+    AMBIENT_SETUPS,
+    camera_response_weights,
+    levels_for_ratio,
+    light_irradiance_factor,
+    projector_irradiance_w_m2,
+    projector_spd_table,
+)
 from synth.scene.materials import SamplerConfig, sample_material
 from synth.scene.meshes import build_local_mesh
 from synth.registry import Registry
@@ -260,10 +267,17 @@ def sample_ambient(cfg: SamplerConfig, rng: np.random.Generator) -> AmbientSpec:
     shares = [float(rng.uniform(0.3, 0.9)) / max(len(lights), 1) for _ in lights]
     factors = [light_irradiance_factor(li, ref, normal) for li in lights]
     env_sr = math.pi - sum(g for li, g in zip(lights, factors) if li.kind != "spot")
-    wl, s = spectra.illuminant_sd(illum)
+    resp = camera_response_weights(cfg.camera_qe)
+    wl = resp.wavelength_nm
+    s = spectra.resample(*spectra.illuminant_sd(illum), wl)
+    spd = spectra.resample(*projector_spd_table(cfg.projector_spds), wl)  # [N, 3], each primary integrating to 1
     e_proj = projector_irradiance_w_m2(cfg.projector_power_w, cfg.pattern_mean_drive, cfg.projector_image_area_1m_m2,
                                        cfg.ambient_reference_z_m)
-    env, levels = levels_for_ratio(ratio, e_proj, float(np.trapezoid(s, wl)), env_sr, factors, shares)
+    # in camera-response terms: E_proj's response per W and the illuminant's response per unit level
+    p_k = np.asarray(cfg.projector_power_w, dtype=np.float64) * np.asarray(cfg.pattern_mean_drive, dtype=np.float64)
+    proj_resp_per_w = float(np.dot(p_k / p_k.sum(), np.trapezoid(spd * resp.per_nm[:, None], wl, axis=0))) if p_k.sum() > 0 else 1.0
+    env, levels = levels_for_ratio(ratio, e_proj * proj_resp_per_w, float(np.trapezoid(s * resp.per_nm, wl)), env_sr,
+                                   factors, shares)
     return AmbientSpec(illuminant=illum, radiance_w_m2_sr_nm=float(f"{env:.9g}"),
                        lights=[li.with_level(float(f"{x:.9g}")) for li, x in zip(lights, levels)],
                        ratio_to_projector=float(f"{ratio:.9g}"), reference_z_m=cfg.ambient_reference_z_m)

@@ -13,28 +13,36 @@ times ``S_illum`` and a spatial/angular distribution:
 * ``area``: an emissive rectangle (ceiling panel, soft box) with one emitting side;
 * ``spot``: a point source with a cone (Mitsuba ``spot``), intensity ``intensity_w_sr_nm``.
 
-Ambient ratio (the sampler's ``ambient_ratio_range``), precisely: at the reference point
-``p_ref`` = the projector centre + ``(0, 0, z_ref)`` on a fronto-parallel surface (normal
-towards the rig, -z) with nothing occluding,
+Ambient ratio (the sampler's ``ambient_ratio_range``), precisely: what the camera sees of the
+two lights on a white (ρ = 1) fronto-parallel surface (normal towards the rig, -z) at the
+reference point ``p_ref`` = the projector centre + ``(0, 0, z_ref)``, nothing occluding,
 
-    ratio = E_amb / E_proj,   E_proj = Σ_k P_k·a_k / (A_1m·z_ref²)    [W m⁻²]
-    E_amb = ∫ S_illum dλ · (L_env·(π - Σ_rect Ω⊥_rect) + Σ_rect L_rect·Ω⊥_rect + Σ_spot I·cos θ/d²)
+    ratio = R_amb / R_proj,   R = ∫ E(λ) · r(λ) dλ,   r(λ) = (λ/560 nm) · Σ_c QE_c(λ)
+    E_proj(λ) = Σ_k P_k·a_k·ŝ_k(λ) / (A_1m·z_ref²)
+    E_amb(λ) = S_illum(λ) · (L_env·(π - Σ_rect Ω⊥_rect) + Σ_rect L_rect·Ω⊥_rect + Σ_spot I·cos θ/d²)
 
-with ``P_k`` the primaries' powers, ``a_k`` the pattern's mean drive per primary, ``A_1m`` the
+with ``r`` the camera's response per joule (electrons per photon summed over the three channels,
+times photons per joule; :func:`camera_response_weights`), ``P_k`` the primaries' powers, ``ŝ_k``
+their SPDs (each integrating to 1), ``a_k`` the pattern's mean drive per primary, ``A_1m`` the
 projected image's area at 1 m and ``Ω⊥`` the projected solid angle ∫cos θ dω a rectangle subtends
-at ``p_ref`` (visible front side, front hemisphere). Both are broadband irradiances over
-360..830 nm; a constant environment alone gives ``E_amb = π·L_env·∫S dλ``.
+at ``p_ref`` (visible front side, front hemisphere). So one number means one thing whatever the
+illuminant: the ratio of the summed camera responses (``amb`` over ``proj`` pass, R + G + B) on
+that surface. (Round two defined it with broadband irradiances, whose camera response varied
+0.19x-1.09x across illuminants and channels.)
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
 from synth.config_base import StrictModel
+from synth.rig import spectra
 
 __all__ = ["AmbientLightSpec", "rect_frame", "projected_solid_angle", "light_irradiance_factor", "projector_irradiance_w_m2"]
 
@@ -138,6 +146,30 @@ def light_irradiance_factor(light: AmbientLightSpec, point: np.ndarray, normal: 
     return projected_solid_angle(point, normal, c, en, hx, hy)
 
 
+@dataclass(frozen=True)
+class CameraResponse:
+    """The camera's response per joule of light, relative: ``per_nm = (λ/560 nm)·Σ_c QE_c(λ)``
+    (photons per joule grow with λ; electrons per photon summed over R, G, B) on ``wavelength_nm``."""
+
+    wavelength_nm: np.ndarray
+    per_nm: np.ndarray
+
+
+@functools.lru_cache(maxsize=8)
+def camera_response_weights(camera_qe: str) -> CameraResponse:
+    """:class:`CameraResponse` of the ``spectra/`` QE table ``camera_qe`` (the rig's)."""
+    t = spectra.camera_qe(camera_qe)
+    per = (t.wavelength_nm / 560.0) * t.values.sum(axis=1)
+    return CameraResponse(t.wavelength_nm, per)
+
+
+def projector_spd_table(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(wavelength_nm [N], spd [N, 3])`` of the ``spectra/`` primaries table ``name`` (each
+    column integrating to 1 per nm)."""
+    t = spectra.projector_spds(name)
+    return t.wavelength_nm, t.values
+
+
 def projector_irradiance_w_m2(power_w, mean_drive, image_area_1m_m2: float, z_m: float) -> float:
     """``E_proj = Σ_k P_k·a_k / (A_1m·z²)`` on the projector axis at depth ``z_m`` (W/m²)."""
     return float(np.dot(power_w, mean_drive)) / (image_area_1m_m2 * z_m * z_m)
@@ -202,6 +234,8 @@ def levels_for_ratio(ratio: float, e_proj_w_m2: float, illum_integral_nm: float,
     light i carries ``light_shares[i]`` of ``E_amb`` (the environment the rest).
 
     ``E_amb = ∫S dλ · (L_env·env_sr + Σ level_i·g_i)``, ``g_i`` = :func:`light_irradiance_factor`.
+    In camera-response terms (the sampler's use) ``e_proj_w_m2`` is the projector's response
+    ``R_proj`` and ``illum_integral_nm`` is ``∫ S·r dλ``: the same equation, weighted.
     """
     env_share = 1.0 - sum(light_shares)
     if not env_share > 0:

@@ -133,8 +133,10 @@ class SceneSamplerConfig(StrictModel):
     texture_period_m: tuple[float, float] = _range_field((0.01, 0.1), "texture tile size (log-uniform)")
     # ---- ambient light
     ambient_ratio_range: tuple[float, float] | None = Field(
-        (0.03, 0.3), description="ambient/projector irradiance ratio at the reference point (log-uniform; "
-        "definition in synth.scene.lights); None: use ambient_radiance_range_w_m2_sr_nm for a constant environment",
+        (0.02, 3.0), description="ambient/projector ratio of the camera's response (QE-weighted, summed over the "
+        "channels) on a white surface at the reference point (log-uniform; definition in synth.scene.lights): "
+        "0.02 a dim lab, ~0.3 an office, > 1 daylight from a window; None: use ambient_radiance_range_w_m2_sr_nm "
+        "for a constant environment",
     )
     ambient_reference_z_m: float = Field(1.0, gt=0.0, description="depth of the ratio's reference point on the projector axis")
     ambient_setups: dict[str, float] = Field(
@@ -145,6 +147,8 @@ class SceneSamplerConfig(StrictModel):
     projector_image_area_1m_m2: float = Field(0.390625, gt=0.0, description="from the rig: A_1m")
     projector_centre_m: tuple[float, float, float] = Field((0.0825, 0.0, 0.0), description="from the rig")
     pattern_mean_drive: tuple[float, float, float] = Field((0.5, 0.5, 0.5), description="from the pattern: a_k")
+    camera_qe: str = Field("camera_qe_imx249_approx", description="from the rig: the QE table the ambient ratio is weighted by")
+    projector_spds: str = Field("projector_led_approx", description="from the rig: the primaries' SPD table")
 
     @field_validator("object_families", "ambient_setups", "family_params", mode="after")
     @classmethod
