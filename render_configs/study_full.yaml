@@ -16,6 +16,8 @@ render:
   projector_max_depth: 3
   ambient_max_depth: 3
 scene:
+  # dim lab to daylight from a window (the study's ambient factor is swept on top)
+  ambient_ratio_range: [0.02, 3.0]
   p_texture: 0.8
   texture_period_m: [0.01, 0.1]
 camera:

@@ -28,6 +28,8 @@ render:
   ambient_max_depth: 2
   ambient_spectral: joint
 scene:
+  # dim lab to daylight from a window (the study's ambient factor is swept on top)
+  ambient_ratio_range: [0.02, 3.0]
   p_texture: 0.8
   texture_period_m: [0.03, 0.15]
 camera:

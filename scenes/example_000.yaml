@@ -131,8 +131,8 @@ shapes:
 ambient:
   kind: constant
   illuminant: FL2
-  radiance_w_m2_sr_nm: 0.0022128644
+  radiance_w_m2_sr_nm: 0.00059613314
   lights: []
-  ratio_to_projector: 0.783325527
+  ratio_to_projector: 0.211023462
   reference_z_m: 1.0
 notes: sampled by synth.scene_spec.sample_scene(seed=0), layout room

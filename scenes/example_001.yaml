@@ -238,8 +238,8 @@ shapes:
 ambient:
   kind: constant
   illuminant: D65
-  radiance_w_m2_sr_nm: 0.00561379846
+  radiance_w_m2_sr_nm: 0.000956928871
   lights: []
-  ratio_to_projector: 2.81700825
+  ratio_to_projector: 0.48018762
   reference_z_m: 1.0
 notes: sampled by synth.scene_spec.sample_scene(seed=1), layout room

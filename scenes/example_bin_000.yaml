@@ -284,7 +284,7 @@ shapes:
 ambient:
   kind: constant
   illuminant: LED-B3
-  radiance_w_m2_sr_nm: 0.000141418756
+  radiance_w_m2_sr_nm: 5.10937118e-05
   lights:
   - kind: window
     azimuth_deg: -43.826
@@ -292,13 +292,13 @@ ambient:
     distance_m: 20.0
     width_m: 8.303326
     height_m: 11.108538
-    radiance_w_m2_sr_nm: 0.0184324662
+    radiance_w_m2_sr_nm: 0.00665953472
     position_m: [0.0, -1.0, 0.5]
     target_m: [0.0, 0.0, 1.0]
     intensity_w_sr_nm: 0.0
     cutoff_deg: 30.0
     beam_width_deg: 20.0
     centre_m: [0.0825, 0.0, 1.0]
-  ratio_to_projector: 0.344721463
+  ratio_to_projector: 0.124545708
   reference_z_m: 1.0
 notes: sampled by synth.scene_spec.sample_scene(seed=0), layout bin

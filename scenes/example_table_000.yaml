@@ -246,7 +246,7 @@ shapes:
 ambient:
   kind: constant
   illuminant: A
-  radiance_w_m2_sr_nm: 4.26167127e-05
+  radiance_w_m2_sr_nm: 3.00439396e-05
   lights:
   - kind: area
     azimuth_deg: 0.0
@@ -254,13 +254,13 @@ ambient:
     distance_m: 20.0
     width_m: 0.431255
     height_m: 0.770769
-    radiance_w_m2_sr_nm: 0.002530913
+    radiance_w_m2_sr_nm: 0.00178424361
     position_m: [0.656419, -0.964052, 0.055745]
     target_m: [0.0825, 0.0, 1.0]
     intensity_w_sr_nm: 0.0
     cutoff_deg: 30.0
     beam_width_deg: 20.0
     centre_m: [0.0825, 0.0, 1.0]
-  ratio_to_projector: 0.0531620231
+  ratio_to_projector: 0.0374781749
   reference_z_m: 1.0
 notes: sampled by synth.scene_spec.sample_scene(seed=0), layout table

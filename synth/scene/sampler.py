@@ -133,10 +133,11 @@ class SceneSamplerConfig(StrictModel):
     texture_period_m: tuple[float, float] = _range_field((0.01, 0.1), "texture tile size (log-uniform)")
     # ---- ambient light
     ambient_ratio_range: tuple[float, float] | None = Field(
-        (0.02, 3.0), description="ambient/projector ratio of the camera's response (QE-weighted, summed over the "
+        (0.02, 0.5), description="ambient/projector ratio of the camera's response (QE-weighted, summed over the "
         "channels) on a white surface at the reference point (log-uniform; definition in synth.scene.lights): "
-        "0.02 a dim lab, ~0.3 an office, > 1 daylight from a window; None: use ambient_radiance_range_w_m2_sr_nm "
-        "for a constant environment",
+        "0.02 a dim lab, 0.3-0.5 a bright office, > 1 daylight from a window (the default stops at 0.5: brighter "
+        "ambient light needs more render.ambient_spp to keep its Monte Carlo noise below the sensor's, see the "
+        "README's noise budget); None: use ambient_radiance_range_w_m2_sr_nm for a constant environment",
     )
     ambient_reference_z_m: float = Field(1.0, gt=0.0, description="depth of the ratio's reference point on the projector axis")
     ambient_setups: dict[str, float] = Field(
