@@ -336,7 +336,7 @@ def test_ctrl_c_stops_a_pool_run_within_seconds(tiny_world, tmp_path) -> None:
             time.sleep(0.05)
         else:
             pytest.fail("pool workers outlived the interrupted run")
-    assert rc == 130, (rc, elapsed, err)  # no timing assertion (make bench measures it): the 20 s above is a hang guard
+    assert rc == 130, (rc, elapsed, err)  # no timing assertion: the 20 s above is only a hang guard
     assert one_error_line(err).startswith("synth generate: interrupted; complete samples are kept")
     assert all(p.name.startswith(".tmp-") for p in (out / "samples").iterdir())  # nothing half-done looks complete
     assert main(["generate", "--resume", "--out", str(out), "--num", "3", "--workers", "1", "--no-progress"]) == 0
