@@ -29,7 +29,6 @@ from synth.scene.lights import (
     levels_for_ratio,
     light_irradiance_factor,
     projector_irradiance_w_m2,
-    projector_spd_table,
 )
 from synth.scene.materials import SamplerConfig, sample_material
 from synth.scene.meshes import build_local_mesh
@@ -270,7 +269,8 @@ def sample_ambient(cfg: SamplerConfig, rng: np.random.Generator) -> AmbientSpec:
     resp = camera_response_weights(cfg.camera_qe)
     wl = resp.wavelength_nm
     s = spectra.resample(*spectra.illuminant_sd(illum), wl)
-    spd = spectra.resample(*projector_spd_table(cfg.projector_spds), wl)  # [N, 3], each primary integrating to 1
+    spd_table = spectra.projector_spds(cfg.projector_spds)
+    spd = spectra.resample(spd_table.wavelength_nm, spd_table.values, wl)  # [N, 3], each primary integrating to 1
     e_proj = projector_irradiance_w_m2(cfg.projector_power_w, cfg.pattern_mean_drive, cfg.projector_image_area_1m_m2,
                                        cfg.ambient_reference_z_m)
     # in camera-response terms: E_proj's response per W and the illuminant's response per unit level

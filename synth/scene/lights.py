@@ -163,13 +163,6 @@ def camera_response_weights(camera_qe: str) -> CameraResponse:
     return CameraResponse(t.wavelength_nm, per)
 
 
-def projector_spd_table(name: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(wavelength_nm [N], spd [N, 3])`` of the ``spectra/`` primaries table ``name`` (each
-    column integrating to 1 per nm)."""
-    t = spectra.projector_spds(name)
-    return t.wavelength_nm, t.values
-
-
 def projector_irradiance_w_m2(power_w, mean_drive, image_area_1m_m2: float, z_m: float) -> float:
     """``E_proj = Σ_k P_k·a_k / (A_1m·z²)`` on the projector axis at depth ``z_m`` (W/m²)."""
     return float(np.dot(power_w, mean_drive)) / (image_area_1m_m2 * z_m * z_m)
