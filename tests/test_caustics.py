@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from synth.config import load_config
-from synth.dataset.writer import GenerationContext
+from synth.pipeline import GenerationContext
 from synth.render.backend import mitsuba
 from synth.render.compile import compile_scene
 from synth.scene.analytic import plane_scene

@@ -82,11 +82,12 @@ def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
     (and renders nothing; the rendering path is tests/test_reliability.py's kill/resume test)."""
     from synth.config import load_config
     from synth.dataset.executors import EXECUTORS, ExecutorOptions, SampleOutcome, run_generation
+    from synth.dataset.generate import generate_sample
     from synth.dataset.writer import sample_seed
 
     seen: list[list[tuple[int, int]]] = []
 
-    def recording(ctx, samples_dir, units, opts):
+    def recording(sample_fn, ctx, samples_dir, units, opts):
         seen.append([(u.index, u.seed) for u in units])
         for u in units:
             yield SampleOutcome(u.index, ok=True, attempts=1, record={})
@@ -97,7 +98,7 @@ def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
         cfg = load_config(None, ["seed=9"])
 
     for indices, workers in ((range(50), 1), (reversed(range(50)), 4), ([31, 7, 3], 2)):
-        report = run_generation(Ctx(), tmp_path, indices, executor="recording", options=ExecutorOptions(workers=workers),
+        report = run_generation(Ctx(), tmp_path, indices, sample_fn=generate_sample, executor="recording", options=ExecutorOptions(workers=workers),
                                 progress=False)
         assert sorted(report.rendered) == sorted(i for i, _ in seen[-1])
     full = dict(seen[0])
@@ -112,7 +113,8 @@ def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
 def test_mismatched_unit_is_a_failed_outcome_not_a_crash(tmp_path):
     from synth.config import load_config
     from synth.dataset.executors import WorkUnit, run_unit
+    from synth.dataset.generate import generate_sample
 
     cfg = load_config(None, ["rig.resolution_scale=0.05"])
-    o = run_unit(cfg, tmp_path, WorkUnit(0, 12345), retries=1)
+    o = run_unit(generate_sample, cfg, tmp_path, WorkUnit(0, 12345), retries=1)
     assert not o.ok and o.attempts == 2 and "does not match" in o.error and "Traceback" in o.traceback

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from synth.config import load_config
-from synth.dataset.writer import GenerationContext
+from synth.pipeline import GenerationContext
 from synth.studies.graycode import (
     FAILURE_CLASSES,
     GraycodeConfig,

@@ -25,11 +25,13 @@ ALLOWED: dict[str, set[str]] = {
     "render": {"rig", "scene", "render"},
     "camera": {"rig", "camera"},
     "config": {"rig", "scene", "render", "camera", "config"},
-    "dataset": {"rig", "scene", "render", "camera", "config", "dataset"},
-    "studies": {"rig", "scene", "render", "camera", "config", "dataset", "studies"},
-    "train": {"rig", "scene", "render", "camera", "config", "dataset", "train", "cli"},
-    "bench": {"rig", "scene", "render", "camera", "config", "dataset", "studies", "bench", "train"},
-    "commands": {"rig", "scene", "render", "camera", "config", "dataset", "studies", "train", "commands", "bench"},
+    "pipeline": {"rig", "scene", "render", "camera", "config", "pipeline"},
+    "dataset": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset"},
+    "studies": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "train"},
+    "train": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "train"},
+    "bench": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "bench", "train"},
+    "commands": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "train", "commands",
+                 "bench"},
     "cli": {"commands", "cli"},
 }
 #: Modules any stage may import (they import nothing but each other).

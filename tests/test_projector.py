@@ -105,7 +105,7 @@ def _plane_phase_errors(spectral_inputs, sets: list[str]) -> tuple[np.ndarray, n
     projector pinholes), unmix the QE crosstalk, decode, and compare with the ideal pattern phase
     at each pixel's projection, on cell interiors. Returns (errors, pattern phases)."""
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.render.passes import render_sample
     from synth.scene.analytic import plane_scene
 
@@ -189,7 +189,7 @@ def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs)
     from synth.camera.pipeline import develop_camera
     from synth.camera.ppn import PpnConfig
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.render.passes import render_sample
     from synth.scene.analytic import plane_scene
 
@@ -262,7 +262,7 @@ def projector_defocus(spectral_inputs):
     with the pinhole and a thin-lens projector of aperture radius 6 mm, and the pinhole projector
     showing the pattern blurred by the closed-form circle of confusion at 0.6 m."""
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.render.passes import render_sample
     from synth.scene.analytic import plane_scene
 

@@ -27,7 +27,7 @@ def bench_graycode(tmp_dir: str | Path, scales: tuple[float, ...] = (SMALL_SCALE
     scale and return the cost per sample; the report files go to ``tmp_dir/scale_<s>``
     (``keep``, if given, receives ``(ctx, result, renders)`` per scale for further study)."""
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.studies.graycode import GraycodeConfig, camera_configs, measure, simulate_graycode, write_result
     from synth.scene.spec import load_scene
 

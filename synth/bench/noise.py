@@ -66,7 +66,7 @@ def reference_crop(width_px: int, height_px: int) -> tuple[int, int, int, int]:
 def scene_noise(ctx, spec, seed: int, reference: bool = True) -> dict[str, Any]:
     """The phase-noise figures of one scene (left camera) and the seconds of one pair."""
     from synth.camera.pipeline import develop_camera, resolve_illuminant, temporal_noise_rng
-    from synth.dataset.writer import render_and_develop
+    from synth.pipeline import render_and_develop
     from synth.io.passes import stored_passes
     from synth.render.passes import render_projector_crop, render_sample
 
@@ -129,7 +129,8 @@ def preset_noise(config: str | Path | None, scenes: int = 3, overrides: tuple[st
     """:func:`scene_noise` over the first ``scenes`` samples of a config, pooled (RMS over all
     selected pixels) and per scene."""
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext, sample_seed
+    from synth.dataset.writer import sample_seed
+    from synth.pipeline import GenerationContext
     from synth.scene.sampler import sample_scene
 
     cfg = load_config(config, list(overrides))

@@ -33,7 +33,8 @@ EDGE_JUMP_M = 0.05
 
 def _context(config: str, overrides: list[str]):
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext, sample_seed
+    from synth.dataset.writer import sample_seed
+    from synth.pipeline import GenerationContext
     from synth.scene.sampler import sample_scene
 
     cfg = load_config(config, overrides)

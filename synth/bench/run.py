@@ -329,7 +329,7 @@ def bench_caustics_section(tmp: Path, quick: bool) -> list[Row]:
     import math
 
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.studies.caustics import CausticStudyConfig, aperture_experiment, measure_sampled_scenes, spp_for_relative_noise
 
     rig = GenerationContext.build(load_config(None)).rig

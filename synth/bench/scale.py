@@ -75,7 +75,8 @@ def ray_throughput_floor(n_rays: int = 4_000_000, repeats: int = 3, seed: int = 
 
     from synth.render.backend import mitsuba
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext, sample_seed
+    from synth.dataset.writer import sample_seed
+    from synth.pipeline import GenerationContext
     from synth.render.compile import compile_scene
     from synth.scene.sampler import sample_scene
 

@@ -46,7 +46,8 @@ def _fabricate_dataset(root: Path, seed: int = 0) -> Path:
     import cv2
 
     from synth.config import config_to_dict, save_config
-    from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, ndisp_for, rebuild_manifest, write_json
+    from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, ndisp_for, rebuild_manifest
+    from synth.io.text import write_json
     from synth.io import write_calib, write_exr, write_mask_png, write_pfm
     from synth.rig.pattern import make_pattern
     from synth.rig.geometry import build_rig
@@ -54,7 +55,7 @@ def _fabricate_dataset(root: Path, seed: int = 0) -> Path:
     from synth.scene.spec import save_scene
 
     from synth.config import config_from_dict
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.io.passes import write_pass
 
     cfg = config_from_dict({"rig": {"resolution_scale": 1.0}})  # the built-in defaults at full resolution
@@ -137,7 +138,7 @@ def bench_sweep(tmp_dir: Path, repeats: int = 3) -> dict[str, Any]:
     from synth.camera.pipeline import resolve_illuminant
     from synth.camera.isp import process_raw
     from synth.camera.sensor import simulate_raw
-    from synth.dataset.writer import context_for
+    from synth.pipeline import context_for
     from synth.dataset.sweep import (
         develop_variant_sample,
         make_plan,

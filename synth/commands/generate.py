@@ -11,9 +11,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from synth.config import load_config
-from synth.errors import SynthError
-
 #: What ``synth`` prints after Ctrl-C (see :mod:`synth.cli`).
 INTERRUPT_HINT = "complete samples are kept; rerun with --resume to finish"
 
@@ -56,6 +53,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from synth.config import load_config
     from synth.errors import ConfigError
     from synth.dataset.executors import EXECUTORS, ExecutorOptions, available_cores
     from synth.limits import check_memory, estimate_memory
@@ -76,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if args.retries < 0:
         raise ConfigError(f"--retries must be >= 0, got {args.retries}")
-    from synth.dataset.writer import GenerationContext, ndisp_for
+    from synth.dataset.writer import ndisp_for
+    from synth.pipeline import GenerationContext
 
     ctx = GenerationContext.build(cfg)
     rig = ctx.rig
@@ -99,84 +98,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"resume: {done} complete samples in {args.out}; {max(0, args.num - done)} to render")
         return 0
     options = ExecutorOptions(workers=workers, retries=args.retries, address=args.address)
-    try:
-        summary, ok = generate_dataset(ctx, args.out, args.num, resume=args.resume, progress=not args.no_progress,
-                                       executor=args.executor, options=options, report_failures=True)
-    except OSError as exc:
-        from synth.dataset.writer import DatasetError, os_error_message
+    from synth.dataset.generate import generate_dataset
+    from synth.dataset.writer import DatasetError, os_error_message
 
+    try:
+        summary = generate_dataset(ctx, args.out, args.num, resume=args.resume, progress=not args.no_progress,
+                                   executor=args.executor, options=options)
+    except OSError as exc:
         raise DatasetError(os_error_message(exc, "write", args.out)) from None
-    print(summary)
-    return 0 if ok else 1
-
-
-def generate_dataset(
-    ctx,
-    out_dir: Path,
-    num: int,
-    *,
-    resume: bool = False,
-    progress: bool = True,
-    executor: str = "local",
-    options: Any = None,
-    report_failures: bool = False,
-):
-    """Generate samples 0..num-1 into ``out_dir``.
-
-    Returns the summary line; with ``report_failures`` a pair ``(summary, ok)`` after printing
-    the failure summary to stderr (without it, a failed sample raises :class:`SynthError`).
-    A storage error (disk full, permission denied) always raises :class:`SampleWriteError`.
-    """
-    from synth.dataset.writer import clean_partial, existing_samples, prepare_output, rebuild_manifest, write_pattern_files
-    from synth.dataset.executors import ExecutorOptions, clear_error_file, failure_summary, run_generation
-
-    options = options if options is not None else ExecutorOptions(workers=1)
-    out_dir = Path(out_dir)
-    try:
-        prepare_output(out_dir, ctx.cfg, resume)
-        clean_partial(out_dir)
-        write_pattern_files(out_dir, ctx.pattern)
-    except OSError as exc:
-        from synth.dataset.writer import DatasetError, os_error_message
-
-        raise DatasetError(os_error_message(exc, "prepare the dataset folder at", out_dir)) from exc
-    done = existing_samples(out_dir)
-    for i in done:
-        clear_error_file(out_dir, i)
-    todo = [i for i in range(num) if i not in done]
-    report = run_generation(ctx, out_dir, todo, executor=executor, options=options, progress=progress,
-                            total=num, initial=num - len(todo))
-    manifest = rebuild_manifest(out_dir, ctx.cfg)
-    if report.fatal is not None:
-        from synth.dataset.writer import SampleWriteError
-
-        raise SampleWriteError(f"{report.fatal.error.split(': ', 1)[-1]} (run stopped; "
-                               f"{manifest['num_samples']} complete samples kept)", fatal=True)
-    n_new = len(report.rendered)
-    per = report.elapsed_s / n_new if n_new else float("nan")
-    rate = n_new / report.elapsed_s if n_new and report.elapsed_s > 0 else float("nan")
-    worst = manifest["worst_gt_reprojection_error_px"]
-    worst_s = f"{worst:.2e} px" if worst is not None else "n/a"
-    summary = (
-        f"done: {manifest['num_samples']} samples in {out_dir} ({n_new} rendered now, "
-        f"{per:.2f} s per sample, {rate:.2f} samples/s); splits {manifest['splits']}; worst GT reprojection error {worst_s}; "
-        f"{data_disparity_range(manifest)}; PPN decoder {ctx.cfg.ppn.decoder}"
-    )
-    if report.failed:
-        text = failure_summary(report, out_dir)
-        if not report_failures:
-            raise SynthError(text)
-        print(text, file=sys.stderr)
-        return summary.replace("done:", f"incomplete ({len(report.failed)} failed):", 1), False
-    return (summary, True) if report_failures else summary
-
-
-def data_disparity_range(manifest: dict[str, Any]) -> str:
-    """``"disparity in the data 12-31 px (left GT, over 4 samples)"``: the range over the samples'
-    own GT (``disparity_range_px`` of each manifest record), not the config's z range."""
-    ranges = [r["disparity_range_px"] for r in manifest.get("samples", []) if r.get("disparity_range_px")]
-    ranges = [(lo, hi) for lo, hi in ranges if hi > 0]
-    if not ranges:
-        return "disparity in the data: no finite GT pixels"
-    lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
-    return f"disparity in the data {lo:.0f}-{hi:.0f} px (left GT, over {len(ranges)} samples)"
+    if not summary.ok:
+        print(summary.failure_text(), file=sys.stderr)
+    print(summary.summary_line())
+    return 0 if summary.ok else 1

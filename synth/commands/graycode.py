@@ -80,7 +80,7 @@ def check_sweep_values(ctx, key: str, values: list[float]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from synth.config import config_to_dict, load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.io.atomic import atomic_output_dir
     from synth.scene.spec import load_scene
     from synth.studies.graycode import parse_sweep, simulate_graycode, sweep, write_curve, write_result

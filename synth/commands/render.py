@@ -29,7 +29,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext, render_and_develop, sample_meta, write_json, write_sample_files
+    from synth.dataset.writer import sample_meta, write_sample_files
+    from synth.pipeline import GenerationContext, render_and_develop
+    from synth.io.text import write_json
     from synth.errors import ConfigError
     from synth.io.atomic import atomic_output_dir
     from synth.render.ground_truth import require_passed

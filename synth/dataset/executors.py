@@ -105,7 +105,6 @@ def available_cores() -> int:
 # Worker side: the same function runs in-process, in a pool worker and in a Ray task
 # --------------------------------------------------------------------------------------------
 
-_CONTEXTS: dict[str, Any] = {}
 _THREADS_SET: list[int] = []
 
 
@@ -119,24 +118,16 @@ def set_render_threads(threads: int) -> None:
     _THREADS_SET[:] = [threads]
 
 
-def _context_for(cfg) -> Any:
-    import json
-
-    from synth.config import config_to_dict
-    from synth.dataset.writer import GenerationContext
-
-    key = json.dumps(config_to_dict(cfg), sort_keys=True)
-    ctx = _CONTEXTS.get(key)
-    if ctx is None:
-        _CONTEXTS.clear()
-        ctx = _CONTEXTS[key] = GenerationContext.build(cfg)
-    return ctx
+#: ``sample_fn(ctx, index, samples_dir) -> record``: what a work unit runs
+#: (:func:`synth.dataset.generate.generate_sample`); a module-level function, so that it pickles.
+SampleFn = Callable[[Any, int, Path], dict[str, Any]]
 
 
-def run_unit(ctx_or_cfg, samples_dir: str | Path, unit: WorkUnit, retries: int) -> SampleOutcome:
-    """Render, check and write one sample, retrying up to ``retries`` times; never raises
-    (except ``KeyboardInterrupt``/``SystemExit``)."""
-    from synth.dataset.writer import GenerationContext, SampleWriteError, generate_sample, sample_seed
+def run_unit(sample_fn: SampleFn, ctx_or_cfg, samples_dir: str | Path, unit: WorkUnit, retries: int) -> SampleOutcome:
+    """Run ``sample_fn`` (render, check and write one sample), retrying up to ``retries`` times;
+    never raises (except ``KeyboardInterrupt``/``SystemExit``)."""
+    from synth.dataset.writer import SampleWriteError, sample_seed
+    from synth.pipeline import GenerationContext, context_for
 
     t0 = time.perf_counter()
     attempts = 0
@@ -145,10 +136,10 @@ def run_unit(ctx_or_cfg, samples_dir: str | Path, unit: WorkUnit, retries: int) 
     while attempts <= retries:
         attempts += 1
         try:
-            ctx = ctx_or_cfg if isinstance(ctx_or_cfg, GenerationContext) else _context_for(ctx_or_cfg)
+            ctx = ctx_or_cfg if isinstance(ctx_or_cfg, GenerationContext) else context_for(ctx_or_cfg)
             if sample_seed(ctx.cfg.seed, unit.index) != unit.seed:
                 raise ValueError(f"work unit {unit} does not match the config's seed {ctx.cfg.seed}")
-            record = generate_sample(ctx, unit.index, Path(samples_dir))
+            record = sample_fn(ctx, unit.index, Path(samples_dir))
             return SampleOutcome(unit.index, True, attempts, record=record, seconds=time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001 - one bad sample must never end the run
             last = exc
@@ -224,13 +215,13 @@ def terminate_pool(pool) -> None:
             pass
 
 
-def _pool_task(cfg, samples_dir: str, unit: WorkUnit, retries: int) -> SampleOutcome:
-    return run_unit(cfg, samples_dir, unit, retries)
+def _pool_task(sample_fn: SampleFn, cfg, samples_dir: str, unit: WorkUnit, retries: int) -> SampleOutcome:
+    return run_unit(sample_fn, cfg, samples_dir, unit, retries)
 
 
-def _ray_task(cfg, samples_dir: str, unit: WorkUnit, retries: int, threads: int) -> SampleOutcome:
+def _ray_task(sample_fn: SampleFn, cfg, samples_dir: str, unit: WorkUnit, retries: int, threads: int) -> SampleOutcome:
     set_render_threads(threads)
-    return run_unit(cfg, samples_dir, unit, retries)
+    return run_unit(sample_fn, cfg, samples_dir, unit, retries)
 
 
 def _died(unit: WorkUnit, attempts: int, what: str) -> SampleOutcome:
@@ -242,17 +233,18 @@ def _died(unit: WorkUnit, attempts: int, what: str) -> SampleOutcome:
 # Executors
 # --------------------------------------------------------------------------------------------
 
-#: ``executor(ctx, samples_dir, units, options) -> iterator of SampleOutcome`` (any order).
-Executor = Callable[[Any, Path, list[WorkUnit], ExecutorOptions], Iterator[SampleOutcome]]
+#: ``executor(sample_fn, ctx, samples_dir, units, options) -> iterator of SampleOutcome`` (any order).
+Executor = Callable[[SampleFn, Any, Path, list[WorkUnit], ExecutorOptions], Iterator[SampleOutcome]]
 EXECUTORS: Registry[Executor] = Registry("executor")
 
 
 @EXECUTORS.register("local")
-def local_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions) -> Iterator[SampleOutcome]:
+def local_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions
+                   ) -> Iterator[SampleOutcome]:
     """In this process for one worker, else a ``spawn`` process pool of ``opts.workers``."""
     if opts.workers <= 1 or len(units) <= 1:
         for unit in units:
-            yield run_unit(ctx, samples_dir, unit, opts.retries)
+            yield run_unit(sample_fn, ctx, samples_dir, unit, opts.retries)
         return
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -273,7 +265,7 @@ def local_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: Executor
         while queue or pending:
             while queue and len(pending) < 2 * workers:
                 unit = queue.pop()
-                pending[pool.submit(_pool_task, ctx.cfg, str(samples_dir), unit, opts.retries)] = unit
+                pending[pool.submit(_pool_task, sample_fn, ctx.cfg, str(samples_dir), unit, opts.retries)] = unit
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
@@ -301,7 +293,8 @@ def local_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: Executor
 
 
 @EXECUTORS.register("ray")
-def ray_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions) -> Iterator[SampleOutcome]:
+def ray_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions
+                 ) -> Iterator[SampleOutcome]:
     """One Ray task per sample, on ``opts.address`` or a local Ray with ``opts.workers`` CPUs."""
     ray = import_ray()
     started = False
@@ -324,7 +317,7 @@ def ray_executor(ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOp
             while queue or pending:
                 while queue and len(pending) < window:
                     unit = queue.pop()
-                    pending[task.remote(cfg_ref, str(samples_dir), unit, opts.retries, 1)] = unit
+                    pending[task.remote(sample_fn, cfg_ref, str(samples_dir), unit, opts.retries, 1)] = unit
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
                     unit = pending.pop(ref)
@@ -413,13 +406,14 @@ def run_generation(
     out_dir: Path,
     indices: Iterable[int],
     *,
+    sample_fn: SampleFn,
     executor: str = "local",
     options: ExecutorOptions = ExecutorOptions(),
     progress: bool = True,
     total: int | None = None,
     initial: int = 0,
 ) -> GenerationReport:
-    """Render ``indices`` with ``executor``; records failures in ``out_dir/errors``.
+    """Run ``sample_fn`` for ``indices`` with ``executor``; records failures in ``out_dir/errors``.
 
     The caller prepares ``out_dir`` and rebuilds the manifest afterwards.
     """
@@ -433,7 +427,7 @@ def run_generation(
     t0 = time.perf_counter()
     bar = tqdm(total=total if total is not None else len(units), initial=initial, desc="samples", unit="sample",
                disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
-    stream = run(ctx, out_dir / SAMPLES_DIR, units, options)
+    stream = run(sample_fn, ctx, out_dir / SAMPLES_DIR, units, options)
     try:
         for outcome in stream:
             if outcome.ok:

@@ -631,7 +631,9 @@ def develop_variant_sample(
     """Develop one source sample with one variant's config and write it atomically into
     ``samples_dir/NNNNNN`` (images new, GT linked or copied, meta.json last); returns timings."""
     from synth.camera.pipeline import develop_pair, resolve_illuminant
-    from synth.dataset.writer import context_for, image_meta, sample_name, write_images, write_json
+    from synth.dataset.writer import image_meta, sample_name, write_images
+    from synth.pipeline import context_for
+    from synth.io.text import write_json
 
     t0 = time.perf_counter()
     cfg = variant.config
@@ -679,7 +681,8 @@ def develop_variant_sample(
 
 def prepare_variant_dataset(out: Path, source: SourceDataset, variant: Variant, copy_gt: bool) -> None:
     """A variant's dataset root: dataset.json, config.yaml and the source's pattern files."""
-    from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, SAMPLES_DIR, write_json
+    from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, SAMPLES_DIR
+    from synth.io.text import write_json
 
     (out / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
     write_json(out / "dataset.json", {
@@ -730,7 +733,7 @@ def prepare_sweep_output(out: Path, record: dict[str, Any], resume: bool) -> Non
             raise SweepError(f"{out} holds another sweep (other source or parameters); --resume needs the same plan")
     elif any(out.iterdir()):
         raise SweepError(f"{out} is not empty and holds no sweep; choose an empty or new --out")
-    from synth.dataset.writer import write_json
+    from synth.io.text import write_json
 
     write_json(sj, record)
 

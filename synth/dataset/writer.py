@@ -1,4 +1,6 @@
-"""Datasets on disk: sample folders written atomically, the manifest, splits and resume.
+"""Datasets on disk: the folder layout, sample folders written atomically, meta.json, the
+manifest, the splits and resume. (What goes into a sample comes from :mod:`synth.pipeline`;
+:mod:`synth.dataset.generate` drives the two.)
 
 Layout (Middlebury-2014 names inside each sample, drop-in for IGEV / RAFT-Stereo)::
 
@@ -37,19 +39,15 @@ import os
 import platform
 import shutil
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import synth
-from synth.camera.isp import ProjectorWhite
-from synth.camera.pipeline import CameraImages, CameraSetup, develop_pair, resolve_illuminant
+from synth.camera.pipeline import CameraImages, CameraSetup
 from synth.config import GenerateConfig, config_to_dict, save_config
 from synth.errors import ConfigError, InputFileError, SynthError
-from synth.render.ground_truth import check_left_disparity, require_passed
-from synth.io.passes import primary_channel_shares, stored_passes, write_pass
 from synth.io import (
     write_calib,
     write_exr,
@@ -58,11 +56,12 @@ from synth.io import (
     write_png_u8,
     write_png_u16,
 )
-from synth.render.compile import SpectralInputs
-from synth.rig.pattern import Pattern, make_pattern, save_pattern
-from synth.render.passes import RenderedSample, render_sample
-from synth.rig.geometry import StereoRig, build_rig
-from synth.scene.sampler import sample_scene
+from synth.io.passes import write_pass
+from synth.io.text import write_json
+from synth.pipeline import GenerationContext
+from synth.render.passes import RenderedSample
+from synth.rig.geometry import StereoRig
+from synth.rig.pattern import Pattern, save_pattern
 from synth.scene.spec import SceneSpec, load_scene, save_scene
 from synth.scene.stats import scene_statistics
 
@@ -174,110 +173,6 @@ def split_of(dataset_seed: int, index: int, ratios: tuple[int, int, int] = (6, 2
     return SPLITS[order[index % block]]
 
 
-@dataclass(frozen=True)
-class GenerationContext:
-    """Everything shared by the samples of one dataset (built once per process)."""
-
-    cfg: GenerateConfig
-    rig: StereoRig
-    pattern: Pattern
-    spectra: SpectralInputs
-
-    @classmethod
-    def build(cls, cfg: GenerateConfig) -> GenerationContext:
-        from synth.limits import check_sizes, check_table_name
-        from synth.rig.spectra import WAVELENGTH_GRID_NM, camera_qe, projector_spds
-
-        check_sizes(cfg)
-        check_table_name(cfg.rig.camera_qe, "rig.camera_qe")
-        check_table_name(cfg.rig.projector.spds, "rig.projector.spds")
-        pattern = _stage("pattern", make_pattern, cfg.pattern, cfg.rig.projector.response)
-        rig = _stage("rig", build_rig, cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
-        qe = _stage("rig.camera_qe", camera_qe, cfg.rig.camera_qe)
-        spd = _stage("rig.projector.spds", projector_spds, cfg.rig.projector.spds)
-        grid = np.asarray(WAVELENGTH_GRID_NM)
-        if not (np.array_equal(qe.wavelength_nm, grid) and np.array_equal(spd.wavelength_nm, grid)):
-            raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
-        return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
-
-    @property
-    def projector_white(self) -> ProjectorWhite:
-        """The projector's actual full white (its primaries at the average powers they emit at
-        full drive, times the device's per-primary gains), the illuminant of
-        ``camera.wb_illuminant: projector``."""
-        gain = self.cfg.rig.projector.response.gain
-        return ProjectorWhite(self.cfg.rig.projector.spds,
-                              tuple(float(p) * float(g) for p, g in zip(self.rig.projector.power_w, gain)))
-
-    @functools.cached_property
-    def primary_channel_shares(self) -> np.ndarray:
-        """``w_ck`` [3, 3] of :func:`synth.io.passes.primary_channel_shares` for this rig's spectra."""
-        from synth.render.compile import qe_bands
-
-        return primary_channel_shares(qe_bands(self.spectra), self.spectra.projector_spd, self.spectra.wavelength_nm)
-
-    def pass_split(self) -> dict:
-        """The keyword arguments of the projector pass's primary split (``export.primary_split``)."""
-        return {"split": self.cfg.export.primary_split, "channel_shares": self.primary_channel_shares}
-
-    @functools.cached_property
-    def projector_image(self) -> np.ndarray:
-        """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
-        the response curve and black level applied to the pattern's drive
-        (:func:`synth.rig.projector.drive_to_emission`; the pattern itself for the linear model).
-        The rendered passes carry this light; the per-primary gains and the colour sequence scale
-        the passes afterwards."""
-        from synth.rig.projector import drive_to_emission
-
-        return drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
-
-    def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
-        return self.cfg.camera.setups(self.rig, self.cfg.rig)
-
-    def scene_sampler_config(self):
-        """The scene sampler, with its rig-derived fields taken from the rig (never set twice)."""
-        left = self.rig.left
-        return self.cfg.scene.model_copy(
-            update={
-                "baseline_m": self.rig.baseline_m,
-                "tan_half_fov_x": 0.5 * left.width_px / left.fx_px,
-                "tan_half_fov_y": 0.5 * left.height_px / left.fy_px,
-                "projector_power_w": tuple(self.rig.projector.power_w),
-                "projector_image_area_1m_m2": self.rig.projector.image_plane_area_m2,
-                "projector_centre_m": tuple(self.rig.projector.centre_m),
-                "pattern_mean_drive": tuple(float(x) for x in self.pattern.rgb.mean(axis=(0, 1))),
-                "camera_qe": self.cfg.rig.camera_qe,
-                "projector_spds": self.cfg.rig.projector.spds,
-            }
-        )
-
-
-_CONTEXTS: dict[str, GenerationContext] = {}
-
-
-def context_for(cfg: GenerateConfig) -> GenerationContext:
-    """:meth:`GenerationContext.build` of a config, built once per process and config (sweeps and
-    on-the-fly development call it per sample)."""
-    key = json.dumps(config_to_dict(cfg), sort_keys=True)
-    ctx = _CONTEXTS.get(key)
-    if ctx is None:
-        if len(_CONTEXTS) >= 16:
-            _CONTEXTS.pop(next(iter(_CONTEXTS)))
-        ctx = _CONTEXTS[key] = GenerationContext.build(cfg)
-    return ctx
-
-
-def _stage(key: str, fn, *args):
-    """Run one stage builder; a value that validated but that the stage cannot use (a bound the
-    stage's config lacks) becomes a :class:`ConfigError` naming the section, not a traceback."""
-    try:
-        return fn(*args)
-    except SynthError:
-        raise
-    except (ValueError, TypeError, ArithmeticError, OverflowError, MemoryError) as exc:
-        raise ConfigError(f"{key}: the values validated but cannot be used ({type(exc).__name__}: {exc})") from None
-
-
 def ndisp_for(cfg: GenerateConfig, rig: StereoRig) -> int:
     _, d_max = rig.disparity_range_px(*cfg.scene.z_range_m)
     m = cfg.export.ndisp_multiple
@@ -366,29 +261,6 @@ def write_images(folder: Path, images: tuple[CameraImages, CameraImages], write_
             fut.result()  # re-raise the first failure
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (a temporary name in the same folder, then a rename)."""
-    path = Path(path)
-    text = json.dumps(data, indent=2, default=_json_default, allow_nan=True) + "\n"
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def image_meta(images: tuple[CameraImages, CameraImages], ctx_cfg: GenerateConfig,
                setups: tuple[CameraSetup, CameraSetup], disparity_px: np.ndarray, nonoccluded: np.ndarray) -> dict[str, Any]:
     """The image-dependent part of meta.json (what a sweep rewrites): every camera stage's
@@ -406,27 +278,6 @@ def image_meta(images: tuple[CameraImages, CameraImages], ctx_cfg: GenerateConfi
             res[0]["dy"], res[1]["dy"], disparity_px, nonoccluded),
         "cameras": [im.info for im in images],
     }
-
-
-def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int):
-    """Render a spec and develop its images; raises :class:`GroundTruthError` on a failed check."""
-    rendered = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed,
-                             lenses=ctx.cfg.camera.lenses())
-    check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px)
-    t0 = time.perf_counter()
-    # develop from exactly what the pass files hold (their encoding), so a sweep reproduces it
-    ex = ctx.cfg.export
-    proj, amb = [], []
-    for i in range(2):
-        prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
-        proj.append(stored_passes(rendered.projector[i], prim, ex.pass_encoding, **ctx.pass_split()))
-        amb.append(stored_passes(rendered.ambient[i], None, ex.pass_encoding))
-    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
-    images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
-                          ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries),
-                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m))
-    rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
-    return rendered, check, images
 
 
 def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: SceneSpec, rendered: RenderedSample, check, images) -> dict[str, Any]:
@@ -480,21 +331,17 @@ def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: Scen
     }
 
 
-def generate_sample(ctx: GenerationContext, index: int, samples_dir: Path) -> dict[str, Any]:
-    """Sample, render, check, develop and atomically write sample ``index``; returns its record.
+def write_sample(ctx: GenerationContext, samples_dir: Path, index: int, seed: int, spec: SceneSpec,
+                 rendered: RenderedSample, check, images: tuple[CameraImages, CameraImages],
+                 t_start: float | None = None) -> dict[str, Any]:
+    """Write one sample atomically into ``samples_dir/NNNNNN`` (every file into
+    ``.tmp-NNNNNN-<pid>``, meta.json last, then a rename); returns its manifest record.
 
     Raises
     ------
-    GroundTruthError
-        The sample failed its GT check (nothing is written).
     SampleWriteError
         A file could not be written; the partial folder is removed, complete samples untouched.
     """
-    t0 = time.perf_counter()
-    seed = sample_seed(ctx.cfg.seed, index)
-    spec = sample_scene(ctx.scene_sampler_config(), seed)
-    rendered, check, images = render_and_develop(ctx, spec, seed)
-    require_passed(check, f"sample {sample_name(index)}")
     final = samples_dir / sample_name(index)
     tmp = samples_dir / f".tmp-{sample_name(index)}-{os.getpid()}"
     try:
@@ -507,7 +354,8 @@ def generate_sample(ctx: GenerationContext, index: int, samples_dir: Path) -> di
     try:
         write_sample_files(tmp, ctx, spec, rendered, images)
         injected_failure_hook(index)
-        rendered.timing_s["total_s"] = time.perf_counter() - t0
+        if t_start is not None:
+            rendered.timing_s["total_s"] = time.perf_counter() - t_start
         meta = sample_meta(ctx, index, seed, spec, rendered, check, images)
         write_json(tmp / "meta.json", meta)  # written last: its presence marks a complete folder
         pause_before_rename_hook(index, tmp)

@@ -16,6 +16,9 @@ from typing import Any
 
 from synth.errors import InputFileError
 
+__all__ = ["os_reason", "read_bytes_file", "read_json_file", "read_json_mapping", "read_text_file", "read_yaml_file",
+           "require_key", "write_json"]
+
 
 def os_reason(exc: OSError) -> str:
     """``"Permission denied (EACCES)"``: the reason of an OS error with its errno name."""
@@ -91,3 +94,29 @@ def require_key(data: Any, path: str | os.PathLike[str], *keys: str) -> Any:
                                  f"written by synth")
         cur = cur[k]
     return cur
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_json(path: str | os.PathLike[str], data: Any) -> None:
+    """Write JSON atomically (a temporary name in the same folder, then a rename); numpy arrays
+    and scalars and paths become plain JSON. The reader is :func:`read_json_file`."""
+    path = Path(path)
+    text = json.dumps(data, indent=2, default=_json_default, allow_nan=True) + "\n"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

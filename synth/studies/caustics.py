@@ -943,7 +943,7 @@ def measure_sampled_scenes(cfg: CausticStudyConfig | None = None, overrides: Seq
     import time
 
     from synth.config import load_config
-    from synth.dataset.writer import GenerationContext
+    from synth.pipeline import GenerationContext
     from synth.render.compile import compile_scene
     from synth.scene.sampler import sample_scene
 
@@ -1010,7 +1010,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out: dict[str, Any] = {}
     if args.experiment:
         from synth.config import load_config
-        from synth.dataset.writer import GenerationContext
+        from synth.pipeline import GenerationContext
 
         rig = GenerationContext.build(load_config(None)).rig
         out["experiment"] = [r.as_dict() for r in aperture_experiment(rig=rig, quick=args.quick)]

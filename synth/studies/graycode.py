@@ -918,7 +918,7 @@ def plot_curve_png(path: Path, key: str, rows: list[dict[str, Any]], y_keys: tup
 
 def write_curve(out_dir: Path, key: str, rows: list[dict[str, Any]]) -> list[Path]:
     """``curve_<key>.csv``, ``.json`` and ``.png`` in ``out_dir``."""
-    from synth.dataset.writer import write_json
+    from synth.io.text import write_json
 
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = out_dir / f"curve_{key}"
@@ -934,7 +934,7 @@ def write_curve(out_dir: Path, key: str, rows: list[dict[str, Any]]) -> list[Pat
 def write_result(out_dir: Path, result: GraycodeResult, renders: GraycodeRenders, gc: GraycodeConfig, extra: dict[str, Any] | None = None) -> list[Path]:
     """``report.json``, ``failure_map.png``, ``disp_graycode.pfm`` (measured, +inf = none),
     ``error.png`` (|error| 0..2 px as grey) in ``out_dir``."""
-    from synth.dataset.writer import write_json
+    from synth.io.text import write_json
     from synth.io import write_pfm, write_png_u8
 
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -107,7 +107,7 @@ def develop_sample(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Left and right uint8 [H, W, 3] images of ``cfg.output`` and the drawn parameters."""
     from synth.camera.pipeline import develop_pair, resolve_illuminant
-    from synth.dataset.writer import context_for
+    from synth.pipeline import context_for
     from synth.io import read_exr
     from synth.io.passes import read_pass
     from synth.scene.spec import load_scene

@@ -618,26 +618,23 @@ def _num_samples(root: Path) -> int:
 
 
 def generate(cfg: StudyConfig, out: Path, num: int, seed: int, overrides: dict[str, Any], progress: bool) -> dict[str, Any]:
-    """``synth generate`` (resumed when ``out`` holds a partial dataset); returns its record
-    (``rendered_now``: samples Mitsuba rendered in this call)."""
-    from synth.cli import main
+    """Generate (or finish, when ``out`` holds a partial dataset) ``num`` samples of the study's
+    config with ``overrides``; returns its record (``rendered_now``: samples Mitsuba rendered in
+    this call)."""
+    from synth.config import load_config
+    from synth.dataset.executors import ExecutorOptions
+    from synth.dataset.generate import generate_dataset
+    from synth.pipeline import GenerationContext
 
     before = _num_samples(out)
     t0 = time.perf_counter()
     if before < num:
-        argv = ["generate", "--config", str(_resolve_config(cfg.generate_config)), "--num", str(num), "--out", str(out),
-                "--seed", str(seed), "--workers", str(cfg.workers)]
-        for o in cfg.generate_overrides:
-            argv += ["--set", o]
-        for k, v in overrides.items():
-            argv += ["--set", f"{k}={json.dumps(v)}"]
-        if out.exists():
-            argv.append("--resume")
-        if not progress:
-            argv.append("--no-progress")
-        rc = main(argv)
-        if rc != 0:
-            raise ConfigError(f"study: synth generate into {out} failed (exit code {rc})")
+        sets = [*cfg.generate_overrides, *(f"{k}={json.dumps(v)}" for k, v in overrides.items()), f"seed={seed}"]
+        ctx = GenerationContext.build(load_config(_resolve_config(cfg.generate_config), sets))
+        summary = generate_dataset(ctx, out, num, resume=out.exists(), progress=progress,
+                                   options=ExecutorOptions(workers=cfg.workers))
+        if not summary.ok:
+            raise ConfigError(f"study: generating {out} failed: {summary.failure_text('study')}")
     return {"dataset": str(out), "seed": seed, "overrides": overrides, "num_samples": _num_samples(out),
             "rendered_now": _num_samples(out) - before, "seconds": round(time.perf_counter() - t0, 2)}
 

@@ -77,12 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("dataset", type=Path)
     p.add_argument("--mirror", type=Path, required=True, help="folder holding <owner>+<name>/repo git mirrors")
     args = p.parse_args(argv)
-    from synth.cli import main as synth_main
+    from synth.train.export import export_sceneflow
 
     with tempfile.TemporaryDirectory(prefix="synth-sf-") as tmp:
         out = Path(tmp) / "sf"
-        if synth_main(["export", str(args.dataset), "--layout", "sceneflow", "--out", str(out)]) != 0:
-            return 1
+        export_sceneflow(args.dataset, out)
         for name, (sub, root, sign) in REFERENCES.items():
             git_dir = args.mirror / name / "repo"
             if not git_dir.is_dir():

@@ -1,0 +1,177 @@
+"""The wiring of the stages: config -> rig, pattern, spectra -> scene -> render -> camera images.
+
+This is the one module that knows every stage (``tests/test_layout.py`` checks it): the stages
+themselves are functions of arrays plus a typed config and never import each other beyond the
+data flow, and the dataset writer (:mod:`synth.dataset.writer`) only lays out folders.
+
+* :class:`GenerationContext`: everything the samples of one config share (the rig, the pattern
+  and the projector's emitted image, the spectral tables, the camera set-ups), built once per
+  process (:func:`context_for`);
+* :func:`camera_setups`: what the camera stages of each camera need;
+* :func:`render_and_develop`: one scene spec rendered (projector and ambient passes, GT) and
+  developed into both cameras' images, from exactly what the pass files will hold (their
+  encoding), so that a sweep of the stored passes reproduces the images bit for bit.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from dataclasses import dataclass
+import numpy as np
+
+from synth.camera.isp import ProjectorWhite
+from synth.camera.pipeline import CameraImages, CameraSetup, develop_pair, resolve_illuminant
+from synth.config import GenerateConfig, config_to_dict
+from synth.errors import ConfigError, SynthError
+from synth.io.passes import primary_channel_shares, stored_passes
+from synth.render.compile import SpectralInputs
+from synth.render.ground_truth import GroundTruthCheck, check_left_disparity
+from synth.render.passes import RenderedSample, render_sample
+from synth.rig.geometry import StereoRig, build_rig
+from synth.rig.pattern import Pattern, make_pattern
+from synth.scene.sampler import SceneSamplerConfig
+from synth.scene.spec import SceneSpec
+
+__all__ = ["GenerationContext", "camera_setups", "context_for", "render_and_develop"]
+
+
+def camera_setups(cfg: GenerateConfig, rig: StereoRig) -> tuple[CameraSetup, CameraSetup]:
+    """What the camera stages of each camera need (:class:`synth.camera.pipeline.CameraSetup`):
+    lens, sensor, ISP, the rig's QE table and the projector's post-render parts (its per-primary
+    gains and colour sequence)."""
+    cam = cfg.camera
+    sensors, isps, lenses = cam.sensors(), cam.isps(), cam.lenses()
+    proj = cfg.rig.projector
+    return tuple(CameraSetup(rig.cameras[i], lenses[i], sensors[i], isps[i], cfg.rig.camera_qe,  # type: ignore[return-value]
+                             tuple(proj.response.gain), proj.sequence)
+                 for i in range(2))
+
+
+def _stage(key: str, fn, *args):
+    """Run one stage builder; a value that validated but that the stage cannot use (a bound the
+    stage's config lacks) becomes a :class:`ConfigError` naming the section, not a traceback."""
+    try:
+        return fn(*args)
+    except SynthError:
+        raise
+    except (ValueError, TypeError, ArithmeticError, OverflowError, MemoryError) as exc:
+        raise ConfigError(f"{key}: the values validated but cannot be used ({type(exc).__name__}: {exc})") from None
+
+
+@dataclass(frozen=True)
+class GenerationContext:
+    """Everything shared by the samples of one dataset (built once per process)."""
+
+    cfg: GenerateConfig
+    rig: StereoRig
+    pattern: Pattern
+    spectra: SpectralInputs
+
+    @classmethod
+    def build(cls, cfg: GenerateConfig) -> GenerationContext:
+        from synth.limits import check_sizes, check_table_name
+        from synth.rig.spectra import WAVELENGTH_GRID_NM, camera_qe, projector_spds
+
+        check_sizes(cfg)
+        check_table_name(cfg.rig.camera_qe, "rig.camera_qe")
+        check_table_name(cfg.rig.projector.spds, "rig.projector.spds")
+        pattern = _stage("pattern", make_pattern, cfg.pattern, cfg.rig.projector.response)
+        rig = _stage("rig", build_rig, cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
+        qe = _stage("rig.camera_qe", camera_qe, cfg.rig.camera_qe)
+        spd = _stage("rig.projector.spds", projector_spds, cfg.rig.projector.spds)
+        grid = np.asarray(WAVELENGTH_GRID_NM)
+        if not (np.array_equal(qe.wavelength_nm, grid) and np.array_equal(spd.wavelength_nm, grid)):
+            raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
+        return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
+
+    @property
+    def projector_white(self) -> ProjectorWhite:
+        """The projector's actual full white (its primaries at the average powers they emit at
+        full drive, times the device's per-primary gains), the illuminant of
+        ``camera.wb_illuminant: projector``."""
+        gain = self.cfg.rig.projector.response.gain
+        return ProjectorWhite(self.cfg.rig.projector.spds,
+                              tuple(float(p) * float(g) for p, g in zip(self.rig.projector.power_w, gain)))
+
+    @functools.cached_property
+    def primary_channel_shares(self) -> np.ndarray:
+        """``w_ck`` [3, 3] of :func:`synth.io.passes.primary_channel_shares` for this rig's spectra."""
+        from synth.render.compile import qe_bands
+
+        return primary_channel_shares(qe_bands(self.spectra), self.spectra.projector_spd, self.spectra.wavelength_nm)
+
+    def pass_split(self) -> dict:
+        """The keyword arguments of the projector pass's primary split (``export.primary_split``)."""
+        return {"split": self.cfg.export.primary_split, "channel_shares": self.primary_channel_shares}
+
+    @functools.cached_property
+    def projector_image(self) -> np.ndarray:
+        """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
+        the response curve and black level applied to the pattern's drive
+        (:func:`synth.rig.projector.drive_to_emission`; the pattern itself for the linear model).
+        The rendered passes carry this light; the per-primary gains and the colour sequence scale
+        the passes afterwards."""
+        from synth.rig.projector import drive_to_emission
+
+        return drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+
+    def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
+        return camera_setups(self.cfg, self.rig)
+
+    def scene_sampler_config(self) -> SceneSamplerConfig:
+        """The scene sampler, with its rig-derived fields taken from the rig (never set twice)."""
+        left = self.rig.left
+        return self.cfg.scene.model_copy(
+            update={
+                "baseline_m": self.rig.baseline_m,
+                "tan_half_fov_x": 0.5 * left.width_px / left.fx_px,
+                "tan_half_fov_y": 0.5 * left.height_px / left.fy_px,
+                "projector_power_w": tuple(self.rig.projector.power_w),
+                "projector_image_area_1m_m2": self.rig.projector.image_plane_area_m2,
+                "projector_centre_m": tuple(self.rig.projector.centre_m),
+                "pattern_mean_drive": tuple(float(x) for x in self.pattern.rgb.mean(axis=(0, 1))),
+                "camera_qe": self.cfg.rig.camera_qe,
+                "projector_spds": self.cfg.rig.projector.spds,
+            }
+        )
+
+
+_CONTEXTS: dict[str, GenerationContext] = {}
+
+
+def context_for(cfg: GenerateConfig) -> GenerationContext:
+    """:meth:`GenerationContext.build` of a config, built once per process and config (sweeps,
+    pool workers and on-the-fly development call it per sample)."""
+    key = json.dumps(config_to_dict(cfg), sort_keys=True)
+    ctx = _CONTEXTS.get(key)
+    if ctx is None:
+        if len(_CONTEXTS) >= 16:
+            _CONTEXTS.pop(next(iter(_CONTEXTS)))
+        ctx = _CONTEXTS[key] = GenerationContext.build(cfg)
+    return ctx
+
+
+def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
+                       ) -> tuple[RenderedSample, GroundTruthCheck, tuple[CameraImages, CameraImages]]:
+    """Render a spec and develop its images; the GT check is returned (``require_passed`` of
+    :mod:`synth.render.ground_truth` refuses a failed one)."""
+    rendered = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed,
+                             lenses=ctx.cfg.camera.lenses())
+    check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px)
+    t0 = time.perf_counter()
+    # develop from exactly what the pass files hold (their encoding), so a sweep reproduces it
+    ex = ctx.cfg.export
+    proj, amb = [], []
+    for i in range(2):
+        prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
+        proj.append(stored_passes(rendered.projector[i], prim, ex.pass_encoding, **ctx.pass_split()))
+        amb.append(stored_passes(rendered.ambient[i], None, ex.pass_encoding))
+    illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
+    images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
+                          ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries),
+                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m))
+    rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
+    return rendered, check, images
+
