@@ -126,6 +126,94 @@ def check_memory(estimate: MemoryEstimate) -> None:
     )
 
 
+# --------------------------------------------------------------------------------------------
+# Disk
+# --------------------------------------------------------------------------------------------
+
+#: Bytes per camera pixel of each file group of a sample (both views), from the sizes of a
+#: full-resolution ``paper.yaml`` sample (1920x1200, 90.9 MB; README "Cost of a paper-sized
+#: dataset"). Tiny renders compress worse (a 96x60 sample measured 56 B/px), so the estimate is
+#: low rather than high: a run is refused only when it certainly does not fit.
+DISK_BYTES_PER_PIXEL = {
+    "linear_passes": 17.5,  # proj*.exr (with the primaries' split) 8.98 + amb*.exr 8.51
+    "disparity": 8.0,  # disp0/1.pfm: float32, exact
+    "ppn": 7.08,  # ppn*.exr 4.56 + ppn*.png 2.52
+    "raw": 2.17,
+    "images": 1.78,
+    "normals": 1.5,
+    "depth_masks": 1.45,
+}
+#: Bytes per sample that do not scale with the pixels (meta.json, scene.yaml, calib.txt; measured
+#: 36 KB on a 96x60 sample).
+DISK_BYTES_PER_SAMPLE = 36_000
+#: Bytes at a dataset root (the pattern files, config, dataset.json; 4.7 MB measured).
+DISK_BYTES_PER_DATASET = 5_000_000
+
+
+def sample_disk_bytes(cfg, rig) -> int:
+    """Estimated bytes of one sample folder under ``cfg.export`` (see :data:`DISK_BYTES_PER_PIXEL`)."""
+    ex = cfg.export
+    groups = {"disparity", "images", "depth_masks"}
+    groups |= {g for g, on in (("linear_passes", ex.write_linear_passes), ("ppn", ex.write_ppn),
+                               ("raw", ex.write_raw), ("normals", ex.write_normals)) if on}
+    pixels = int(rig.left.width_px) * int(rig.left.height_px)
+    return int(DISK_BYTES_PER_SAMPLE + pixels * sum(DISK_BYTES_PER_PIXEL[g] for g in groups))
+
+
+def free_disk_bytes(path: str | Path) -> int | None:
+    """Free bytes (for this user) on the file system of ``path`` or its nearest existing parent."""
+    import shutil
+
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return int(shutil.disk_usage(p).free)
+    except OSError:
+        return None
+
+
+@dataclass(frozen=True)
+class DiskEstimate:
+    """Planned bytes of a run against the free space where it writes."""
+
+    per_sample_bytes: int
+    samples: int
+    free_bytes: int | None
+    new_dataset: bool = True
+
+    @property
+    def total_bytes(self) -> int:
+        return self.per_sample_bytes * self.samples + (DISK_BYTES_PER_DATASET if self.new_dataset else 0)
+
+    @property
+    def fits(self) -> bool:
+        return self.free_bytes is None or self.total_bytes <= self.free_bytes
+
+    def describe(self) -> str:
+        free = "unknown" if self.free_bytes is None else format_bytes(self.free_bytes)
+        return (f"disk ~{format_bytes(self.per_sample_bytes)} per sample x {self.samples} = "
+                f"{format_bytes(self.total_bytes)} of {free} free")
+
+
+def estimate_disk(cfg, rig, samples: int, out: str | Path, new_dataset: bool = True) -> DiskEstimate:
+    """The :class:`DiskEstimate` of writing ``samples`` samples of ``cfg`` under ``out``."""
+    return DiskEstimate(sample_disk_bytes(cfg, rig), max(0, int(samples)), free_disk_bytes(out), new_dataset)
+
+
+def check_disk(estimate: DiskEstimate, what: str = "--num") -> None:
+    """Refuse a run that cannot fit on the disk it writes to, before anything renders."""
+    if estimate.fits:
+        return
+    room = max(0, (int(estimate.free_bytes or 0) - DISK_BYTES_PER_DATASET) // max(1, estimate.per_sample_bytes))
+    raise ConfigError(
+        f"{what} {estimate.samples}: the samples would take about {format_bytes(estimate.total_bytes)} "
+        f"({format_bytes(estimate.per_sample_bytes)} per sample, estimated low from measured sample sizes), and "
+        f"the disk has {format_bytes(estimate.free_bytes or 0)} free (room for about {room} samples); generate "
+        f"fewer samples, free space or choose another --out (export.write_* options make smaller samples)"
+    )
+
+
 #: Largest projector pattern side (the camera's own bound in :class:`synth.rig.geometry.CameraConfig`).
 MAX_PATTERN_PX = 16384
 

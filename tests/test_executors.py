@@ -88,8 +88,10 @@ def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
     seen: list[list[tuple[int, int]]] = []
 
     def recording(sample_fn, ctx, samples_dir, units, opts):
-        seen.append([(u.index, u.seed) for u in units])
-        for u in units:
+        got: list[tuple[int, int]] = []
+        seen.append(got)
+        for u in units:  # units is a lazy iterable: read once
+            got.append((u.index, u.seed))
             yield SampleOutcome(u.index, ok=True, attempts=1, record={})
 
     monkeypatch.setitem(EXECUTORS._items, "recording", recording)
@@ -100,7 +102,8 @@ def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
     for indices, workers in ((range(50), 1), (reversed(range(50)), 4), ([31, 7, 3], 2)):
         report = run_generation(Ctx(), tmp_path, indices, sample_fn=generate_sample, executor="recording", options=ExecutorOptions(workers=workers),
                                 progress=False)
-        assert sorted(report.rendered) == sorted(i for i, _ in seen[-1])
+        # the report counts (its size must not grow with N); every unit handed over was rendered
+        assert report.rendered == len(seen[-1]) and report.ok
     full = dict(seen[0])
     assert dict(seen[1]) == full and all(full[i] == s for i, s in seen[2])
     assert [i for i, _ in seen[1]] == list(reversed(range(50)))  # handed over in the caller's order

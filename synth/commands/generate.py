@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from synth.config import load_config
     from synth.errors import ConfigError
     from synth.dataset.executors import EXECUTORS, ExecutorOptions, available_cores
-    from synth.limits import check_memory, estimate_memory
+    from synth.limits import check_disk, check_memory, estimate_disk, estimate_memory
 
     overrides = list(args.overrides)
     if args.seed is not None:
@@ -77,25 +77,29 @@ def run(args: argparse.Namespace) -> int:
     from synth.dataset.writer import ndisp_for
     from synth.pipeline import GenerationContext
 
+    from synth.dataset.writer import check_output
+    from synth.render.backend import check_forced_variant
+
+    check_forced_variant()  # a bad SYNTH_VARIANT is refused before anything, --dry-run included
+    done = check_output(args.out, cfg, args.resume)  # what the run would refuse, refused now
     ctx = GenerationContext.build(cfg)
     rig = ctx.rig
     d_lo, d_hi = rig.disparity_range_px(*cfg.scene.z_range_m)
     memory = estimate_memory(cfg, rig, min(workers, max(1, args.num)))
+    disk = estimate_disk(cfg, rig, max(0, args.num - done), args.out, new_dataset=not args.resume)
     plan = (
         f"plan: {args.num} samples -> {args.out}  ({rig.left.width_px}x{rig.left.height_px} px, "
         f"fx={rig.left.fx_px:.2f} px, baseline {rig.baseline_m * 1000:.1f} mm, disparity {d_lo:.1f}-{d_hi:.1f} px "
         f"over z {cfg.scene.z_range_m[0]}-{cfg.scene.z_range_m[1]} m, ndisp {ndisp_for(cfg, rig)}; "
         f"spp projector {cfg.render.projector_spp} / ambient {cfg.render.ambient_spp}; PPN decoder {cfg.ppn.decoder}; "
-        f"executor {args.executor}, {workers} worker(s); {memory.describe()})"
+        f"executor {args.executor}, {workers} worker(s); {memory.describe()}; {disk.describe()})"
     )
     print(plan)
     check_memory(memory)
+    check_disk(disk)
+    if done:
+        print(f"resume: {done} complete samples in {args.out}; {max(0, args.num - done)} to render")
     if args.dry_run:
-        from synth.dataset.writer import check_output
-
-        done = check_output(args.out, cfg, args.resume)  # what the real run would refuse, refused now
-        if done:
-            print(f"resume: {done} complete samples in {args.out}; {max(0, args.num - done)} to render")
         return 0
     options = ExecutorOptions(workers=workers, retries=args.retries, address=args.address)
     from synth.dataset.generate import generate_dataset

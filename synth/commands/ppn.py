@@ -109,18 +109,8 @@ def _read_rgb(path: Path) -> np.ndarray:
 
 
 def _write_exr(path: Path, result: PpnResult) -> None:
-    try:
-        from synth.io.exr import write_exr
-    except ImportError:  # fall back on the OpenEXR package directly
-        import OpenEXR
+    from synth.io.exr import write_exr
 
-        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-        channels = {
-            "phase": np.ascontiguousarray(result.phase_rad, dtype=np.float32),
-            "modulation": np.ascontiguousarray(result.modulation, dtype=np.float32),
-        }
-        OpenEXR.File(header, channels).write(os.fspath(path))
-        return
     write_exr(path, {"phase": result.phase_rad, "modulation": result.modulation})
 
 

@@ -51,13 +51,21 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--copy-gt", action="store_true", help="copy the GT files instead of relative symlinks")
     p.add_argument("--workers", metavar="N", type=int, default=1, help="processes (each takes whole samples)")
     p.add_argument("--resume", action="store_true", help="finish an interrupted sweep in DIR (same plan)")
-    p.add_argument("--dry-run", action="store_true", help="validate every variant and print the plan; write nothing")
+    p.add_argument("--max-variants", metavar="N", type=int, default=None,
+                   help="run a plan of up to N variants (default: refuse more than 1000; each variant is a dataset "
+                        "folder)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="validate every variant and the output folder, print the plan; write nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     from synth.dataset.sweep import (
+        MAX_VARIANTS,
+        sweep_record,
+        check_grid_size,
+        check_sweep_output,
         load_grid,
         make_plan,
         open_source,
@@ -65,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         plan_variants,
         sweep_dataset,
     )
+    from synth.errors import ConfigError
 
     axes, settings = ([], {})
     if args.grid is not None:
@@ -73,8 +82,13 @@ def run(args: argparse.Namespace) -> int:
         axis = parse_axis(text)
         axes = [a for a in axes if a.key != axis.key] + [axis]
     plan = make_plan(axes, num_random=args.random, seed=args.seed, settings=settings)
+    if args.max_variants is not None and args.max_variants < 1:
+        raise ConfigError(f"--max-variants must be >= 1, got {args.max_variants}")
+    max_variants = MAX_VARIANTS if args.max_variants is None else args.max_variants
+    check_grid_size(plan, max_variants)  # before any variant config is built
     source = open_source(args.dataset, verify=True)  # every source sample checked before anything is written
     variants = plan_variants(source.config, plan)
+    check_sweep_output(args.out, sweep_record(source, plan, variants), args.resume, source.root)
     mode = f"random {plan.num_random} of {plan.grid_size}" if plan.mode == "random" else "grid"
     print(f"plan: {len(variants)} variants ({mode}: " + " x ".join(f"{a.key}[{len(a.values)}]" for a in plan.axes)
           + f") x {len(source.samples)} samples of {args.dataset} -> {args.out}")
@@ -83,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {v.name}: " + ", ".join(f"{k}={val!r}" for k, val in v.parameters.items()))
         return 0
     summary = sweep_dataset(args.dataset, args.out, plan, copy_gt=args.copy_gt, resume=args.resume,
-                            workers=args.workers, progress=not args.no_progress, source=source)
+                            workers=args.workers, progress=not args.no_progress, source=source,
+                            max_variants=max_variants)
     print(summary)
     return 0

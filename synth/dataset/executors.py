@@ -45,16 +45,18 @@ Test-only hook: ``SYNTH_TEST_FAIL_SAMPLES=1,5`` makes samples 1 and 5 raise
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import os
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from synth.errors import ConfigError
+from synth.errors import ConfigError, SynthError
 from synth.registry import Registry
 
 ERRORS_DIR = "errors"
@@ -158,11 +160,6 @@ def _one_line(exc: BaseException | None) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _pool_init(threads: int) -> None:
-    _die_with_parent()
-    set_render_threads(threads)
-
-
 def _die_with_parent() -> None:
     """Linux: a pool worker gets SIGKILL when the driver dies (kill -9 leaves no orphans)."""
     if sys.platform.startswith("linux"):
@@ -215,7 +212,7 @@ def terminate_pool(pool) -> None:
             pass
 
 
-def _pool_task(sample_fn: SampleFn, cfg, samples_dir: str, unit: WorkUnit, retries: int) -> SampleOutcome:
+def _pool_task(sample_fn: SampleFn, cfg, samples_dir: str, retries: int, unit: WorkUnit) -> SampleOutcome:
     return run_unit(sample_fn, cfg, samples_dir, unit, retries)
 
 
@@ -230,70 +227,178 @@ def _died(unit: WorkUnit, attempts: int, what: str) -> SampleOutcome:
 
 
 # --------------------------------------------------------------------------------------------
-# Executors
+# The process pool: one facility for generation, sweeps and the study
 # --------------------------------------------------------------------------------------------
 
-#: ``executor(sample_fn, ctx, samples_dir, units, options) -> iterator of SampleOutcome`` (any order).
-Executor = Callable[[SampleFn, Any, Path, list[WorkUnit], ExecutorOptions], Iterator[SampleOutcome]]
-EXECUTORS: Registry[Executor] = Registry("executor")
+#: ``limit(threads)``: caps one library's thread pool in a pool worker (:func:`pool_imap`'s ``limits``).
+THREAD_LIMITS: Registry[Callable[[int], None]] = Registry("thread limit")
 
 
-@EXECUTORS.register("local")
-def local_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions
-                   ) -> Iterator[SampleOutcome]:
-    """In this process for one worker, else a ``spawn`` process pool of ``opts.workers``."""
-    if opts.workers <= 1 or len(units) <= 1:
-        for unit in units:
-            yield run_unit(sample_fn, ctx, samples_dir, unit, opts.retries)
-        return
-    import multiprocessing
+@THREAD_LIMITS.register("render")
+def _limit_render(threads: int) -> None:
+    set_render_threads(threads)
+
+
+@THREAD_LIMITS.register("torch")
+def _limit_torch(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(int(threads))
+
+
+@THREAD_LIMITS.register("opencv")
+def _limit_opencv(threads: int) -> None:
+    import cv2
+
+    cv2.setNumThreads(int(threads))
+
+
+class WorkerDied(SynthError):
+    """A pool worker process died (killed, out of memory, a crash in native code) while it ran
+    an item; there is no Python traceback."""
+
+
+def _worker_init(threads: int, limits: tuple[str, ...]) -> None:
+    _die_with_parent()
+    for name in limits:
+        THREAD_LIMITS.get_method(name, key="thread limit")(threads)
+
+
+def _indexed(fn: Callable[[Any], Any], job: tuple[int, Any]) -> tuple[int, Any]:
+    return job[0], fn(job[1])
+
+
+_END = object()
+
+
+def pool_imap(fn: Callable[[Any], Any], items: Iterable[Any], workers: int, *, limits: Sequence[str] = (),
+              threads_per_worker: int | None = None, crash_retries: int = 0,
+              window: int | None = None) -> Iterator[tuple[Any, Any]]:
+    """``(item, fn(item))`` for every item, in the order they finish, on ``workers`` processes.
+
+    The pool every parallel part of synth runs on (generation, sweeps, the study):
+
+    * processes are started with ``spawn`` (Dr.Jit/LLVM and torch state must never be forked);
+    * a worker gets SIGKILL when this process dies (Linux ``PR_SET_PDEATHSIG``: no orphans
+      after ``kill -9``);
+    * each worker caps the thread pools named in ``limits`` (:data:`THREAD_LIMITS`: ``render``,
+      ``torch``, ``opencv``) at ``threads_per_worker`` (default: cores // workers), so that N
+      workers do not oversubscribe the machine;
+    * ``items`` is consumed lazily, at most ``window`` (default 2 x workers) at a time, so memory
+      does not grow with the number of items;
+    * an exception raised by ``fn``, Ctrl-C or closing the iterator stops the workers at once
+      (:func:`terminate_pool`) instead of waiting for the items in flight;
+    * a worker that dies takes the pool with it: a new pool runs the items that were in flight
+      again; an item whose worker died more than ``crash_retries`` times is yielded as
+      ``(item, WorkerDied(...))`` instead of a result.
+
+    ``fn`` and the items must pickle (a module-level function, plain data).
+    """
+    from collections import deque
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
+    import multiprocessing
 
-    workers = min(opts.workers, len(units))
-    queue = list(reversed(units))
+    workers = max(1, int(workers))
+    threads = threads_per_worker if threads_per_worker is not None else max(1, available_cores() // workers)
+    window = window or 2 * workers
+    task = functools.partial(_indexed, fn)
+    source = iter(enumerate(items))
+    again: deque[tuple[int, Any]] = deque()
     crashes: dict[int, int] = {}
 
     def new_pool() -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_pool_init, initargs=(max(1, available_cores() // workers),))
+                                   initializer=_worker_init, initargs=(int(threads), tuple(limits)))
 
     pool = new_pool()
-    pending: dict[Any, WorkUnit] = {}
+    pending: dict[Any, tuple[int, Any]] = {}
     finished = False
     try:
-        while queue or pending:
-            while queue and len(pending) < 2 * workers:
-                unit = queue.pop()
-                pending[pool.submit(_pool_task, sample_fn, ctx.cfg, str(samples_dir), unit, opts.retries)] = unit
+        while True:
+            while len(pending) < window:
+                job = again.popleft() if again else next(source, _END)
+                if job is _END:
+                    break
+                pending[pool.submit(task, job)] = job
+            if not pending:
+                break
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
-                unit = pending.pop(fut)
+                job = pending.pop(fut)
                 try:
-                    yield fut.result()
+                    _, result = fut.result()
                 except BrokenProcessPool:
                     broken = True
-                    crashes[unit.index] = crashes.get(unit.index, 0) + 1
-                    if crashes[unit.index] > opts.retries:
-                        yield _died(unit, crashes[unit.index], "WorkerDied: a pool worker died while rendering it")
+                    crashes[job[0]] = crashes.get(job[0], 0) + 1
+                    if crashes[job[0]] > crash_retries:
+                        crashes.pop(job[0])
+                        yield job[1], WorkerDied(f"a pool worker died while running it ({crash_retries + 1} time(s))")
                     else:
-                        queue.append(unit)
-            if broken:  # every other in-flight unit is lost with the pool: run them again
-                for fut, unit in pending.items():
-                    queue.append(unit)
+                        again.append(job)
+                    continue
+                crashes.pop(job[0], None)
+                yield job[1], result
+            if broken:  # every other item in flight is lost with the pool: run them again
+                again.extend(pending.values())
                 pending.clear()
                 terminate_pool(pool)
                 pool = new_pool()
         finished = True
     finally:
-        # Ctrl-C, a fatal outcome (the driver closes this generator) or an error: stop the workers
-        # now instead of waiting for every render in flight
+        # Ctrl-C, an error, or the caller closing this generator: stop the workers now instead
+        # of waiting for every item in flight
         pool.shutdown(wait=True) if finished else terminate_pool(pool)
 
 
+def pool_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, *, limits: Sequence[str] = ("torch",),
+             threads_per_worker: int | None = None) -> list[Any]:
+    """``[fn(x) for x in items]`` on :func:`pool_imap`'s pool (in this process for one worker or
+    one item). The first exception of ``fn`` stops the pool and is raised here; a worker that
+    dies raises :class:`WorkerDied` naming the item's position."""
+    items = list(items)
+    if workers <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    out: list[Any] = [None] * len(items)
+    for (i, _), result in pool_imap(functools.partial(_indexed, fn), list(enumerate(items)), min(workers, len(items)),
+                                    limits=limits, threads_per_worker=threads_per_worker):
+        if isinstance(result, WorkerDied):
+            raise WorkerDied(f"item {i} of {len(items)}: {result}")
+        out[i] = result[1]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Executors
+# --------------------------------------------------------------------------------------------
+
+#: ``executor(sample_fn, ctx, samples_dir, units, options) -> iterator of SampleOutcome`` (any order);
+#: ``units`` is a lazy iterable (read it once, a window at a time: it may hold billions).
+Executor = Callable[[SampleFn, Any, Path, Iterable[WorkUnit], ExecutorOptions], Iterator[SampleOutcome]]
+EXECUTORS: Registry[Executor] = Registry("executor")
+
+
+@EXECUTORS.register("local")
+def local_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: Iterable[WorkUnit], opts: ExecutorOptions
+                   ) -> Iterator[SampleOutcome]:
+    """In this process for one worker, else :func:`pool_imap`'s pool of ``opts.workers`` (Dr.Jit
+    threads capped per worker); a worker that dies counts as a failed attempt of its sample."""
+    if opts.workers <= 1:
+        for unit in units:
+            yield run_unit(sample_fn, ctx, samples_dir, unit, opts.retries)
+        return
+    task = functools.partial(_pool_task, sample_fn, ctx.cfg, str(samples_dir), opts.retries)
+    for unit, outcome in pool_imap(task, units, opts.workers, limits=("render",),
+                                   threads_per_worker=opts.threads_per_worker, crash_retries=opts.retries):
+        if isinstance(outcome, WorkerDied):
+            yield _died(unit, opts.retries + 1, "WorkerDied: a pool worker died while rendering it")
+        else:
+            yield outcome
+
+
 @EXECUTORS.register("ray")
-def ray_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[WorkUnit], opts: ExecutorOptions
+def ray_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: Iterable[WorkUnit], opts: ExecutorOptions
                  ) -> Iterator[SampleOutcome]:
     """One Ray task per sample, on ``opts.address`` or a local Ray with ``opts.workers`` CPUs."""
     ray = import_ray()
@@ -310,14 +415,19 @@ def ray_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[WorkUn
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         cfg_ref = ray.put(ctx.cfg)
         window = 2 * max(1, opts.workers if not opts.address else int(ray.cluster_resources().get("CPU", 1)))
-        queue = list(reversed(units))
+        source = iter(units)  # lazy: at most a window of units in memory
+        again: list[WorkUnit] = []
         crashes: dict[int, int] = {}
         pending: dict[Any, WorkUnit] = {}
         try:
-            while queue or pending:
-                while queue and len(pending) < window:
-                    unit = queue.pop()
+            while True:
+                while len(pending) < window:
+                    unit = again.pop() if again else next(source, None)
+                    if unit is None:
+                        break
                     pending[task.remote(sample_fn, cfg_ref, str(samples_dir), unit, opts.retries, 1)] = unit
+                if not pending:
+                    break
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
                     unit = pending.pop(ref)
@@ -327,9 +437,9 @@ def ray_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[WorkUn
                             ray.exceptions.RaySystemError, ray.exceptions.ObjectLostError) as exc:
                         crashes[unit.index] = crashes.get(unit.index, 0) + 1
                         if crashes[unit.index] > opts.retries:
-                            yield _died(unit, crashes[unit.index], f"WorkerDied: {type(exc).__name__}")
+                            yield _died(unit, crashes.pop(unit.index), f"WorkerDied: {type(exc).__name__}")
                         else:
-                            queue.append(unit)
+                            again.append(unit)
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -362,10 +472,19 @@ def _export_package_path() -> None:
 # --------------------------------------------------------------------------------------------
 
 
+#: Failed samples a report keeps in memory (every one has its error file; the rest are counted).
+MAX_FAILURES_KEPT = 100
+
+
 @dataclass
 class GenerationReport:
-    rendered: list[int] = field(default_factory=list)
+    """What :func:`run_generation` did. Its size does not grow with the number of samples:
+    ``rendered`` and ``num_failed`` are counts, ``failed`` keeps the first
+    :data:`MAX_FAILURES_KEPT` failures (without their tracebacks, which are in the error files)."""
+
+    rendered: int = 0
     failed: list[SampleOutcome] = field(default_factory=list)
+    num_failed: int = 0
     fatal: SampleOutcome | None = None
     elapsed_s: float = 0.0
     manifest: dict[str, Any] = field(default_factory=dict)
@@ -373,7 +492,13 @@ class GenerationReport:
 
     @property
     def ok(self) -> bool:
-        return not self.failed and self.fatal is None
+        return not self.num_failed and not self.failed and self.fatal is None
+
+    def add_failure(self, outcome: SampleOutcome) -> None:
+        self.num_failed += 1
+        if len(self.failed) < MAX_FAILURES_KEPT:
+            self.failed.append(SampleOutcome(outcome.index, False, outcome.attempts, error=outcome.error,
+                                             fatal=outcome.fatal, seconds=outcome.seconds))
 
 
 def error_file(out_dir: Path, index: int) -> Path:
@@ -412,9 +537,12 @@ def run_generation(
     progress: bool = True,
     total: int | None = None,
     initial: int = 0,
+    count: int | None = None,
 ) -> GenerationReport:
     """Run ``sample_fn`` for ``indices`` with ``executor``; records failures in ``out_dir/errors``.
 
+    ``indices`` may be a lazy iterable when ``count`` (its length) is given: nothing here or in
+    the executors holds more than a window of work units, so memory does not grow with N.
     The caller prepares ``out_dir`` and rebuilds the manifest afterwards.
     """
     from tqdm import tqdm
@@ -422,25 +550,31 @@ def run_generation(
     from synth.dataset.writer import SAMPLES_DIR, sample_seed
 
     run = EXECUTORS.get_method(executor, key="--executor")
-    units = [WorkUnit(i, sample_seed(ctx.cfg.seed, i)) for i in indices]
-    report = GenerationReport(todo=len(units))
+    if count is None:
+        indices = list(indices)
+        count = len(indices)
+    seed = ctx.cfg.seed
+    units = (WorkUnit(i, sample_seed(seed, i)) for i in indices)  # lazy: memory does not grow with N
+    if options.workers > max(1, count):
+        options = dataclasses.replace(options, workers=max(1, count))
+    report = GenerationReport(todo=count)
     t0 = time.perf_counter()
-    bar = tqdm(total=total if total is not None else len(units), initial=initial, desc="samples", unit="sample",
+    bar = tqdm(total=total if total is not None else count, initial=initial, desc="samples", unit="sample",
                disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
     stream = run(sample_fn, ctx, out_dir / SAMPLES_DIR, units, options)
     try:
         for outcome in stream:
             if outcome.ok:
-                report.rendered.append(outcome.index)
+                report.rendered += 1
                 clear_error_file(out_dir, outcome.index)
                 bar.update(1)
             else:
-                write_error_file(out_dir, outcome, sample_seed(ctx.cfg.seed, outcome.index))
+                write_error_file(out_dir, outcome, sample_seed(seed, outcome.index))
                 if outcome.fatal:
                     report.fatal = outcome
                     break
-                report.failed.append(outcome)
-                bar.set_postfix(failed=len(report.failed), refresh=True)
+                report.add_failure(outcome)
+                bar.set_postfix(failed=report.num_failed, refresh=True)
     finally:
         close = getattr(stream, "close", None)
         if close is not None:
@@ -453,9 +587,12 @@ def run_generation(
 def failure_summary(report: GenerationReport, out_dir: Path, prog: str = "synth generate") -> str:
     """The end-of-run summary on stderr: one line per failed sample and its error file."""
     lines = []
-    if report.failed:
-        lines.append(f"{prog}: {len(report.failed)} of {report.todo} samples failed "
+    n = max(report.num_failed, len(report.failed))
+    if n:
+        lines.append(f"{prog}: {n} of {report.todo} samples failed "
                      f"(tracebacks in {out_dir / ERRORS_DIR}/); rerun with --resume to retry them:")
         for o in sorted(report.failed, key=lambda o: o.index):
             lines.append(f"  {o.index:06d} after {o.attempts} attempt(s): {o.error}  -> {error_file(out_dir, o.index)}")
+        if n > len(report.failed):
+            lines.append(f"  ... and {n - len(report.failed)} more (see {out_dir / ERRORS_DIR}/)")
     return "\n".join(lines)

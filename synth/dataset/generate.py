@@ -25,14 +25,12 @@ from synth.dataset.executors import (
 from synth.dataset.writer import (
     DatasetError,
     SampleWriteError,
-    clean_partial,
     existing_samples,
+    open_dataset,
     os_error_message,
-    prepare_output,
     rebuild_manifest,
     sample_name,
     sample_seed,
-    write_pattern_files,
     write_sample,
 )
 from synth.pipeline import GenerationContext, render_and_develop
@@ -77,11 +75,12 @@ class GenerationSummary:
     disparity_range_px: tuple[float, float] | None
     ppn_decoder: str
     failed: tuple[SampleOutcome, ...] = ()
+    num_failed: int = 0
     manifest: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
     def ok(self) -> bool:
-        return not self.failed
+        return not self.failed and not self.num_failed
 
     @property
     def seconds_per_sample(self) -> float | None:
@@ -92,7 +91,8 @@ class GenerationSummary:
         """One line per failed sample and its error file (empty when none failed)."""
         from synth.dataset.executors import GenerationReport
 
-        return failure_summary(GenerationReport(failed=list(self.failed), todo=self.num_requested), self.out_dir, prog)
+        return failure_summary(GenerationReport(failed=list(self.failed), num_failed=self.num_failed,
+                                                todo=self.num_requested), self.out_dir, prog)
 
     def summary_line(self) -> str:
         """``done: 4 samples in out/demo (4 rendered now, 7.40 s per sample, ...)``."""
@@ -104,7 +104,7 @@ class GenerationSummary:
             pace = "nothing left to render"
         worst = self.worst_gt_reprojection_error_px
         worst_s = f"{worst:.2e} px" if worst is not None else "n/a"
-        head = "done:" if self.ok else f"incomplete ({len(self.failed)} failed):"
+        head = "done:" if self.ok else f"incomplete ({max(self.num_failed, len(self.failed))} failed):"
         return (f"{head} {self.num_samples} samples in {self.out_dir} ({self.rendered_now} rendered now, {pace}); "
                 f"splits {self.splits}; worst GT reprojection error {worst_s}; {data_disparity_range(self.manifest)}; "
                 f"PPN decoder {self.ppn_decoder}")
@@ -135,38 +135,42 @@ def generate_dataset(
     """
     options = options if options is not None else ExecutorOptions(workers=1)
     out_dir = Path(out_dir)
+    stage = "prepare the dataset folder at"
     try:
-        prepare_output(out_dir, ctx.cfg, resume)
-        clean_partial(out_dir)
-        write_pattern_files(out_dir, ctx.pattern)
+        with open_dataset(out_dir, ctx.cfg, resume, ctx.pattern):
+            stage = "write"
+            done = existing_samples(out_dir)
+            for i in done:
+                clear_error_file(out_dir, i)
+            n_done = sum(1 for i in done if i < num)
+            todo = (i for i in range(num) if i not in done)  # lazy: memory does not grow with num
+            report = run_generation(ctx, out_dir, todo, sample_fn=generate_sample, executor=executor, options=options,
+                                    progress=progress, total=num, initial=n_done, count=num - n_done)
+            del done
+            manifest = rebuild_manifest(out_dir, ctx.cfg)
     except OSError as exc:
-        raise DatasetError(os_error_message(exc, "prepare the dataset folder at", out_dir)) from exc
-    done = existing_samples(out_dir)
-    for i in done:
-        clear_error_file(out_dir, i)
-    todo = [i for i in range(num) if i not in done]
-    report = run_generation(ctx, out_dir, todo, sample_fn=generate_sample, executor=executor, options=options, progress=progress,
-                            total=num, initial=num - len(todo))
-    manifest = rebuild_manifest(out_dir, ctx.cfg)
+        raise DatasetError(os_error_message(exc, stage, out_dir)) from exc
     if report.fatal is not None:
         raise SampleWriteError(f"{report.fatal.error.split(': ', 1)[-1]} (run stopped; "
                                f"{manifest['num_samples']} complete samples kept)", fatal=True)
     return GenerationSummary(
         out_dir=out_dir, num_requested=num, num_samples=int(manifest["num_samples"]),
-        rendered_now=len(report.rendered), elapsed_s=report.elapsed_s, splits=dict(manifest["splits"]),
+        rendered_now=report.rendered, elapsed_s=report.elapsed_s, splits=dict(manifest["splits"]),
         worst_gt_reprojection_error_px=manifest["worst_gt_reprojection_error_px"],
         disparity_range_px=disparity_range(manifest), ppn_decoder=ctx.cfg.ppn.decoder,
-        failed=tuple(sorted(report.failed, key=lambda o: o.index)), manifest=manifest)
+        failed=tuple(sorted(report.failed, key=lambda o: o.index)), num_failed=report.num_failed, manifest=manifest)
 
 
 def disparity_range(manifest: dict[str, Any]) -> tuple[float, float] | None:
-    """The range of the samples' own left GT disparity (``disparity_range_px`` of each manifest
-    record, samples without finite GT left out), or None."""
-    ranges = [r["disparity_range_px"] for r in manifest.get("samples", []) if r.get("disparity_range_px")]
-    ranges = [(lo, hi) for lo, hi in ranges if hi > 0 and math.isfinite(lo) and math.isfinite(hi)]
-    if not ranges:
-        return None
-    return min(r[0] for r in ranges), max(r[1] for r in ranges)
+    """The range of the samples' own left GT disparity (``data_disparity_range_px`` of the
+    manifest: over each sample's ``disparity_range_px``, samples without finite GT left out), or
+    None."""
+    rng = manifest.get("data_disparity_range_px")
+    if rng is None and manifest.get("samples"):  # a manifest dict that holds its records
+        ranges = [r["disparity_range_px"] for r in manifest["samples"] if r.get("disparity_range_px")]
+        ranges = [(lo, hi) for lo, hi in ranges if hi is not None and hi > 0 and math.isfinite(lo) and math.isfinite(hi)]
+        rng = [min(r[0] for r in ranges), max(r[1] for r in ranges)] if ranges else None
+    return None if rng is None else (float(rng[0]), float(rng[1]))
 
 
 def data_disparity_range(manifest: dict[str, Any]) -> str:
@@ -175,5 +179,5 @@ def data_disparity_range(manifest: dict[str, Any]) -> str:
     rng = disparity_range(manifest)
     if rng is None:
         return "disparity in the data: no finite GT pixels"
-    n = sum(1 for r in manifest.get("samples", []) if r.get("disparity_range_px") and r["disparity_range_px"][1] > 0)
+    n = manifest.get("num_samples_with_gt", manifest.get("num_samples"))
     return f"disparity in the data {rng[0]:.0f}-{rng[1]:.0f} px (left GT, over {n} samples)"

@@ -68,6 +68,7 @@ fastest; random variants are the drawn grid points in grid order.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import difflib
 import json
@@ -76,7 +77,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -94,6 +95,7 @@ from synth.config import (
     set_path,
 )
 from synth.errors import ConfigError, SynthError
+from synth.io.text import json_text
 
 SWEEP_FORMAT_VERSION = 1
 SWEEP_JSON = "sweep.json"
@@ -379,7 +381,23 @@ def parse_axis(text: str) -> SweepAxis:
         except yaml.YAMLError as exc:
             raise ConfigError(f"--set {key}: value {p!r} is not valid YAML ({exc})") from None
     check_key(key)
+    for v in values:
+        refuse_non_finite(key, v, "--set")
     return SweepAxis(key, tuple(values))
+
+
+def refuse_non_finite(key: str, value: Any, where: str) -> None:
+    """A sweep value that is NaN or infinite (``.inf``, ``.nan``, also inside a list) is refused
+    naming the key: no camera parameter is meaningful at infinity, and numpy would fail deep in
+    the pipeline with a message that names no key."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where} {key}: value {value!r} is not a finite number")
+    if isinstance(value, (list, tuple)):
+        for x in value:
+            refuse_non_finite(key, x, where)
+    elif isinstance(value, dict):
+        for x in value.values():
+            refuse_non_finite(key, x, where)
 
 
 GRID_SETTINGS = ("mode", "random", "seed")
@@ -405,6 +423,8 @@ def load_grid(path: str | Path) -> tuple[list[SweepAxis], dict[str, Any]]:
             raise ConfigError(f"{p}: {key}: empty list of values")
         try:
             check_key(str(key))
+            for v in vals:
+                refuse_non_finite(str(key), v, "grid key")
         except ConfigError as exc:
             raise ConfigError(f"{p}: {exc}") from None
         axes.append(SweepAxis(str(key), vals))
@@ -544,6 +564,9 @@ def open_source(root: str | Path, verify: bool = False) -> SourceDataset:
     samples = existing_samples(root)
     if not samples:
         raise ConfigError(f"{root}: the dataset has no complete samples to sweep")
+    from synth.dataset.verify import require_listed_samples
+
+    require_listed_samples(root, "sweep")
     if not cfg.export.write_linear_passes:
         raise ConfigError(
             f"{root} was generated with export.write_linear_passes=false: it has no linear passes "
@@ -631,9 +654,11 @@ def develop_variant_sample(
     """Develop one source sample with one variant's config and write it atomically into
     ``samples_dir/NNNNNN`` (images new, GT linked or copied, meta.json last); returns timings."""
     from synth.camera.pipeline import develop_pair, resolve_illuminant
-    from synth.dataset.writer import image_meta, sample_name, write_images
-    from synth.pipeline import context_for
+    from synth.dataset.writer import TMP_PREFIX, image_meta, is_complete, sample_name, write_images
+    from synth.io.atomic import FolderExistsError, atomic_folder
+    from synth.io.files import naming_file
     from synth.io.text import write_json
+    from synth.pipeline import context_for
 
     t0 = time.perf_counter()
     cfg = variant.config
@@ -644,62 +669,85 @@ def develop_variant_sample(
                           inputs.depths)
     t1 = time.perf_counter()
     final = samples_dir / sample_name(inputs.index)
-    tmp = samples_dir / f".tmp-{final.name}-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
     try:
-        write_images(tmp, images, cfg.export.write_raw, cfg.export.write_ppn, cfg.export.ppn_exr_precision == "half")
-        t2 = time.perf_counter()
-        skip = image_file_names()
-        for src in sorted(inputs.folder.iterdir()):
-            if src.name not in skip and src.is_file():
-                link_or_copy(src, tmp / src.name, copy_gt)
-        timing = {"camera_pipeline_s": t1 - t0, "write_s": t2 - t1, "total_s": time.perf_counter() - t0}
-        meta = dict(inputs.meta)
-        meta.update(image_meta(images, cfg, setups, inputs.disparity_px, inputs.nonoccluded))
-        meta["config"] = config_to_dict(cfg)
-        meta["timing_s"] = timing
-        meta["sweep"] = {
-            "variant": variant.name,
-            "parameters": variant.parameters,
-            "resolved": variant.resolved,
-            "source_sample": str(inputs.folder.resolve()),
-            "source_timing_s": inputs.meta.get("timing_s"),
-            "synth_version": synth.__version__,
-            "note": "images re-developed from the source's linear passes; versions are the source render's",
-        }
-        write_json(tmp / "meta.json", meta)
-        if final.exists():
-            raise SweepError(f"{final} appeared while this variant sample was being written (two sweeps on one output?)")
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        with atomic_folder(final, tmp_name=f"{TMP_PREFIX}{final.name}-{os.getpid()}", policy="keep_complete",
+                           complete=is_complete) as folder:
+            tmp = folder.tmp
+            write_images(tmp, images, cfg.export.write_raw, cfg.export.write_ppn, cfg.export.ppn_exr_precision == "half")
+            t2 = time.perf_counter()
+            skip = image_file_names()
+            for src in sorted(inputs.folder.iterdir()):
+                if src.name not in skip and src.is_file():
+                    with naming_file(tmp / src.name):
+                        link_or_copy(src, tmp / src.name, copy_gt)
+            timing = {"camera_pipeline_s": t1 - t0, "write_s": t2 - t1, "total_s": time.perf_counter() - t0}
+            meta = dict(inputs.meta)
+            meta.update(image_meta(images, cfg, setups, inputs.disparity_px, inputs.nonoccluded))
+            meta["config"] = config_to_dict(cfg)
+            meta["timing_s"] = timing
+            meta["sweep"] = {
+                "variant": variant.name,
+                "parameters": variant.parameters,
+                "resolved": variant.resolved,
+                "source_sample": str(inputs.folder.resolve()),
+                "source_timing_s": inputs.meta.get("timing_s"),
+                "synth_version": synth.__version__,
+                "note": "images re-developed from the source's linear passes; versions are the source render's",
+            }
+            write_json(tmp / "meta.json", meta)  # written last: its presence marks a complete folder
+    except FolderExistsError:
+        raise SweepError(f"{final} exists but is incomplete (no meta.json); remove it and rerun with --resume") from None
     return timing
 
 
-def prepare_variant_dataset(out: Path, source: SourceDataset, variant: Variant, copy_gt: bool) -> None:
-    """A variant's dataset root: dataset.json, config.yaml and the source's pattern files."""
+def _write_variant_root(root: Path, source_root: Path, variant: Variant, copy_gt: bool) -> None:
+    """A variant's dataset root in ``root``: config.yaml, the source's pattern files (linked or
+    copied), ``samples/``, and dataset.json last (it marks the folder as a dataset)."""
     from synth.dataset.writer import FORMAT_VERSION, SAMPLE_FILES, SAMPLES_DIR
+    from synth.io.files import naming_file
     from synth.io.text import write_json
 
-    (out / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
-    write_json(out / "dataset.json", {
+    (root / SAMPLES_DIR).mkdir(exist_ok=True)
+    with naming_file(root / "config.yaml"):
+        save_config(variant.config, root / "config.yaml")
+    for src in sorted(source_root.iterdir()):
+        dst = root / src.name
+        # the source's own records, its lock and markers (hidden) are not the variant's
+        if src.is_file() and src.name not in DATASET_OWN_FILES and not src.name.startswith(".") and not dst.exists():
+            with naming_file(dst):
+                link_or_copy(src, dst, copy_gt)
+    write_json(root / "dataset.json", {
         "format_version": FORMAT_VERSION,
         "synth_version": synth.__version__,
         "config": config_to_dict(variant.config),
         "sample_files": SAMPLE_FILES,
-        "sweep": {**variant.as_dict(), "source_dataset": str(source.root.resolve())},
+        "sweep": {**variant.as_dict(), "source_dataset": str(source_root.resolve())},
     })
-    save_config(variant.config, out / "config.yaml")
-    for src in sorted(source.root.iterdir()):
-        dst = out / src.name
-        if src.is_file() and src.name not in DATASET_OWN_FILES and not dst.exists():
-            link_or_copy(src, dst, copy_gt)
 
 
-def _sweep_record(source: SourceDataset, plan: SweepPlan, variants: Sequence[Variant]) -> dict[str, Any]:
+def ensure_variant_dataset(out: Path, source_root: Path, variant: Variant, copy_gt: bool) -> None:
+    """Make the variant's dataset root ``out`` when it does not exist yet, whole (written into
+    ``.tmp-<name>-<pid>`` and renamed): a variant folder appears only when its first sample is
+    about to be written, so a stopped sweep leaves no empty variant folders behind. Two workers
+    making the same root at once: the first complete one is kept (they are identical)."""
+    from synth.io.atomic import FolderExistsError, atomic_folder
+
+    if (out / "dataset.json").is_file():
+        return
+    try:
+        with atomic_folder(out, tmp_name=f".tmp-{out.name}-{os.getpid()}", policy="keep_complete",
+                           complete=lambda p: (p / "dataset.json").is_file()) as folder:
+            _write_variant_root(folder.tmp, source_root, variant, copy_gt)
+    except FolderExistsError:
+        raise SweepError(f"{out} exists but holds no dataset.json; remove it and rerun with --resume") from None
+
+
+def prepare_variant_dataset(out: Path, source: SourceDataset, variant: Variant, copy_gt: bool) -> None:
+    """A variant's dataset root (see :func:`ensure_variant_dataset`)."""
+    ensure_variant_dataset(out, source.root, variant, copy_gt)
+
+
+def sweep_record(source: SourceDataset, plan: SweepPlan, variants: Sequence[Variant]) -> dict[str, Any]:
     return {
         "format_version": SWEEP_FORMAT_VERSION,
         "synth_version": synth.__version__,
@@ -713,29 +761,63 @@ def _sweep_record(source: SourceDataset, plan: SweepPlan, variants: Sequence[Var
     }
 
 
-def prepare_sweep_output(out: Path, record: dict[str, Any], resume: bool) -> None:
-    """Create the sweep folder (or re-open it with ``resume`` when it holds the same plan)."""
-    from synth.io.atomic import make_parents
+def check_sweep_output(out: Path, record: dict[str, Any], resume: bool, source_root: Path | None = None) -> None:
+    """What :func:`open_sweep` refuses, checked without writing anything (``--dry-run`` runs it).
 
-    if out.exists() and not out.is_dir():
+    Raises
+    ------
+    ConfigError
+        ``out`` is a file, is or contains or lies inside the source or another dataset; ``resume``
+        of a folder without a sweep.
+    SweepError
+        ``out`` holds a sweep (without ``resume``), another sweep, or files of the user's.
+    """
+    from synth.io.outputs import check_output_place
+
+    if (out.exists() or out.is_symlink()) and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is a file, expected a sweep folder")
+    check_output_place(out, [("DATASET", source_root)], "--out",
+                       own_dataset=lambda root: (root / SWEEP_JSON).is_file() and not (root / "dataset.json").is_file())
     sj = out / SWEEP_JSON
-    if not out.exists():
-        make_parents(out, "--out", out)
-    elif sj.exists():
+    if sj.exists():
         if not resume:
             raise SweepError(f"{out} already holds a sweep; use --resume to finish it or choose another --out")
         from synth.io.text import read_json_mapping
 
         old = read_json_mapping(sj, "sweep.json")
         keys = ("source", "mode", "random", "seed", "axes", "variants")
-        if any(old.get(k) != json.loads(json.dumps(record[k])) for k in keys):
-            raise SweepError(f"{out} holds another sweep (other source or parameters); --resume needs the same plan")
-    elif any(out.iterdir()):
+        differ = [k for k in keys if old.get(k) != json.loads(json_text(record[k]))]
+        if differ:
+            raise SweepError(f"{out} holds another sweep ({', '.join(differ)} differ); --resume needs the same source "
+                             f"and plan")
+    elif out.is_dir() and any(out.iterdir()):
         raise SweepError(f"{out} is not empty and holds no sweep; choose an empty or new --out")
+    elif resume:
+        state = "is empty" if out.is_dir() else "does not exist"
+        raise ConfigError(f"--resume {out}: {state}; there is no sweep to resume (leave out --resume to start one)")
+
+
+@contextlib.contextmanager
+def open_sweep(out: Path, record: dict[str, Any], resume: bool, source_root: Path | None = None) -> Iterator[bool]:
+    """Create the sweep folder whole (or re-open it with ``resume`` when it holds the same plan)
+    and hold its lock for the block; yields True when this call made the folder."""
+    from synth.io.lock import folder_lock, new_locked_folder
     from synth.io.text import write_json
 
-    write_json(sj, record)
+    check_sweep_output(out, record, resume, source_root)
+    if not (out / SWEEP_JSON).exists():
+        with new_locked_folder(out, "--out", "synth sweep", lambda tmp: write_json(tmp / SWEEP_JSON, record)):
+            yield True
+        return
+    with folder_lock(out, "--out", "synth sweep"):
+        check_sweep_output(out, record, resume, source_root)
+        yield False
+
+
+def prepare_sweep_output(out: Path, record: dict[str, Any], resume: bool) -> None:
+    """Create the sweep folder (or check it holds the same plan with ``resume``), unlocked."""
+    with open_sweep(out, record, resume):
+        pass
 
 
 @dataclass
@@ -747,23 +829,89 @@ class SweepSummary:
     out_dir: Path
 
     @property
-    def seconds_per_variant_sample(self) -> float:
-        return self.elapsed_s / self.developed if self.developed else float("nan")
+    def seconds_per_variant_sample(self) -> float | None:
+        """Wall seconds per variant sample developed in this call (None when none was)."""
+        return self.elapsed_s / self.developed if self.developed else None
 
     def __str__(self) -> str:
-        return (
-            f"done: {self.num_variants} variants x {self.num_samples} samples in {self.out_dir} "
-            f"({self.developed} developed now, {self.seconds_per_variant_sample:.3f} s per variant-sample, "
-            f"{self.elapsed_s:.1f} s in all; Mitsuba not used)"
-        )
+        per = self.seconds_per_variant_sample
+        pace = (f"{self.developed} developed now, {per:.3f} s per variant-sample, {self.elapsed_s:.1f} s in all"
+                if per is not None else "nothing left to develop")
+        return (f"done: {self.num_variants} variants x {self.num_samples} samples in {self.out_dir} "
+                f"({pace}; Mitsuba not used)")
 
 
-def _sweep_one_sample(folder: Path, jobs: Sequence[tuple[Variant, Path]], copy_gt: bool) -> int:
-    """Read one source sample once and develop it for every (variant, samples_dir) job."""
+#: Variants a sweep runs without being told it may run more (``--max-variants``).
+MAX_VARIANTS = 1000
+
+
+def check_grid_size(plan: SweepPlan, max_variants: int | None = MAX_VARIANTS) -> int:
+    """The number of variants of ``plan``; above ``max_variants`` a :class:`ConfigError` (exit 2)
+    says how many and how to allow them, before any variant config is built."""
+    n = plan.num_random if plan.mode == "random" and plan.num_random is not None else plan.grid_size
+    if max_variants is not None and n > max_variants:
+        sizes = " x ".join(f"{a.key}[{len(a.values)}]" for a in plan.axes)
+        raise ConfigError(f"the sweep has {n} variants ({sizes}), more than --max-variants {max_variants}; each "
+                          f"variant is a dataset folder: use --random K for a sample of the grid, fewer values, or "
+                          f"pass --max-variants {n} to run them all")
+    return n
+
+
+def _sweep_one_sample(job: tuple[Path, Path, Sequence[tuple[Variant, Path]], bool]) -> int:
+    """Read one source sample once and develop it for every (variant, variant root) job."""
+    from synth.dataset.writer import SAMPLES_DIR
+
+    folder, source_root, jobs, copy_gt = job
     inputs = read_sample_inputs(folder)
-    for variant, samples_dir in jobs:
-        develop_variant_sample(inputs, variant, samples_dir, copy_gt=copy_gt)
+    for variant, vdir in jobs:
+        ensure_variant_dataset(vdir, source_root, variant, copy_gt)
+        develop_variant_sample(inputs, variant, vdir / SAMPLES_DIR, copy_gt=copy_gt)
     return len(jobs)
+
+
+def _variant_root_is_empty(vdir: Path) -> bool:
+    """A variant root this sweep made that holds no sample (only its own root files)."""
+    from synth.dataset.writer import SAMPLES_DIR
+
+    samples = vdir / SAMPLES_DIR
+    if not (vdir / "dataset.json").is_file() or (samples.is_dir() and any(
+            not p.name.startswith(".tmp-") for p in samples.iterdir())):
+        return False
+    own = {"dataset.json", "config.yaml", SAMPLES_DIR, "manifest.json", "splits"}
+    return all(p.name in own or p.is_symlink() or p.name.startswith(("pattern", ".")) for p in vdir.iterdir())
+
+
+def _clean_after_stop(out: Path, variants: Sequence[Variant], made_out: bool) -> None:
+    """After a failed or interrupted sweep: no ``.tmp-*`` folders and no variant folder without a
+    sample; a sweep folder this run made and that holds no variant sample is removed whole."""
+    from synth.dataset.writer import clean_partial
+
+    for p in out.iterdir() if out.is_dir() else ():
+        if p.name.startswith(".tmp-"):
+            shutil.rmtree(p, ignore_errors=True)
+    for v in variants:
+        vdir = out / v.name
+        if vdir.is_dir():
+            clean_partial(vdir)
+            if _variant_root_is_empty(vdir):
+                shutil.rmtree(vdir, ignore_errors=True)
+    if made_out and out.is_dir() and not any(p.is_dir() for p in out.iterdir()):
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _stopped_message(exc: OSError, out: Path) -> str:
+    """``cannot write OUT/v003/samples/.tmp-000002-77/im0.png: No space left on device (ENOSPC); the
+    disk is full; ...`` and what was kept."""
+    from synth.dataset.writer import existing_samples
+    from synth.io.files import os_reason, storage_hint
+
+    where = os.fspath(exc.filename) if exc.filename else os.fspath(out)
+    hint = storage_hint(exc)
+    kept = sum(len(existing_samples(v)) for v in out.iterdir() if v.is_dir()) if out.is_dir() else 0
+    fix = "free space" if hint == "the disk is full" else ("fix the permissions" if hint else "fix the cause")
+    then = (f"the sweep stopped and keeps its {kept} complete variant samples: {fix}, then rerun with --resume"
+            if out.is_dir() else f"the sweep stopped and left nothing: {fix}, then rerun")
+    return f"cannot write {where}: {os_reason(exc)}" + (f"; {hint}" if hint else "") + f"; {then}"
 
 
 def sweep_dataset(
@@ -776,11 +924,16 @@ def sweep_dataset(
     workers: int = 1,
     progress: bool = True,
     source: SourceDataset | None = None,
+    max_variants: int | None = MAX_VARIANTS,
 ) -> SweepSummary:
     """Develop every sample of ``source_dir`` for every variant of ``plan`` into ``out_dir``.
 
     Every variant config is validated before anything is written. Samples are read once and
-    developed for all variants (variants x samples work items). Never calls Mitsuba.
+    developed for all variants (variants x samples work items). Never calls Mitsuba. The sweep
+    folder is locked for the run; a variant's folder appears with its first sample. When the run
+    stops (an error, a full disk, Ctrl-C) the complete variant samples are kept for ``resume``,
+    and nothing else is left: no ``.tmp-*`` folders, no variant folder without samples, and no
+    sweep folder at all when it holds no variant sample.
 
     Parameters
     ----------
@@ -792,56 +945,79 @@ def sweep_dataset(
         Processes; 1 = in this process. Each worker takes whole source samples.
     source
         The already opened (and checked) source, to skip opening it again.
+    max_variants
+        Refuse a plan of more variants (None: no limit).
+
+    Raises
+    ------
+    ConfigError
+        A refused key or value, too many variants, an ``out_dir`` on the source.
+    SweepError
+        ``out_dir`` cannot be used, or a write failed (the message names the file).
     """
     from tqdm import tqdm
 
-    from synth.dataset.writer import SAMPLES_DIR, clean_partial, existing_samples, rebuild_manifest
+    from synth.dataset.executors import WorkerDied, pool_imap
+    from synth.dataset.writer import SAMPLES_DIR, existing_samples, rebuild_manifest
 
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    check_grid_size(plan, max_variants)
     if source is None or Path(source.root) != Path(source_dir):
         source = open_source(source_dir, verify=True)  # every source sample checked before anything is written
     variants = plan_variants(source.config, plan)  # validates every variant up front
     out = Path(out_dir)
-    prepare_sweep_output(out, _sweep_record(source, plan, variants), resume)
-    done: dict[str, set[int]] = {}
-    for v in variants:
-        vdir = out / v.name
-        prepare_variant_dataset(vdir, source, v, copy_gt)
-        clean_partial(vdir)
-        done[v.name] = set(existing_samples(vdir))
-    work = []  # (source folder, [(variant, samples dir)]) per sample
-    for index, folder in sorted(source.samples.items()):
-        jobs = [(v, out / v.name / SAMPLES_DIR) for v in variants if index not in done[v.name]]
-        if jobs:
-            work.append((folder, jobs))
-    total = len(variants) * len(source.samples)
-    todo = sum(len(j) for _, j in work)
+    record = sweep_record(source, plan, variants)
+    developed = 0
     t0 = time.perf_counter()
-    with tqdm(total=total, initial=total - todo, desc="variant samples", unit="pair", disable=not progress,
-              file=sys.stderr) as bar:
-        if workers == 1:
-            for folder, jobs in work:
-                inputs = read_sample_inputs(folder)
-                for variant, samples_dir in jobs:
-                    develop_variant_sample(inputs, variant, samples_dir, copy_gt=copy_gt)
-                    bar.update(1)
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+    with open_sweep(out, record, resume, source.root) as made_out:
+        try:
+            done: dict[str, set[int]] = {}
+            for p in out.iterdir():
+                if p.name.startswith(".tmp-"):  # a variant root a killed run was making
+                    shutil.rmtree(p, ignore_errors=True)
+            for v in variants:
+                vdir = out / v.name
+                if vdir.is_dir():
+                    from synth.dataset.writer import clean_partial
 
-            from synth.dataset.executors import terminate_pool
-
-            ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-            finished = False
-            try:
-                futures = [ex.submit(_sweep_one_sample, folder, jobs, copy_gt) for folder, jobs in work]
-                for fut in as_completed(futures):
-                    bar.update(fut.result())
-                finished = True
-            finally:  # on an error or Ctrl-C, stop the workers now (the done variant samples stay)
-                ex.shutdown(wait=True) if finished else terminate_pool(ex)
+                    clean_partial(vdir)
+                done[v.name] = set(existing_samples(vdir)) if vdir.is_dir() else set()
+            work = []  # (source folder, source root, [(variant, variant root)], copy_gt) per sample
+            for index, folder in sorted(source.samples.items()):
+                jobs = [(v, out / v.name) for v in variants if index not in done[v.name]]
+                if jobs:
+                    work.append((folder, source.root, jobs, copy_gt))
+            del done
+            total = len(variants) * len(source.samples)
+            todo = sum(len(j[2]) for j in work)
+            with tqdm(total=total, initial=total - todo, desc="variant samples", unit="pair", disable=not progress,
+                      file=sys.stderr) as bar:
+                if workers == 1:
+                    for job in work:
+                        folder, _, jobs, _ = job
+                        inputs = read_sample_inputs(folder)
+                        for variant, vdir in jobs:
+                            ensure_variant_dataset(vdir, source.root, variant, copy_gt)
+                            develop_variant_sample(inputs, variant, vdir / SAMPLES_DIR, copy_gt=copy_gt)
+                            developed += 1
+                            bar.update(1)
+                else:
+                    for job, n in pool_imap(_sweep_one_sample, work, min(workers, max(1, len(work))),
+                                            limits=("opencv",)):
+                        if isinstance(n, WorkerDied):
+                            raise SweepError(f"source sample {job[0]}: {n}; rerun with --resume (complete variant "
+                                             f"samples are kept)")
+                        developed += n
+                        bar.update(n)
+            for v in variants:
+                if (out / v.name).is_dir():
+                    rebuild_manifest(out / v.name, v.config)
+        except OSError as exc:
+            _clean_after_stop(out, variants, made_out)
+            raise SweepError(_stopped_message(exc, out)) from None
+        except BaseException:
+            _clean_after_stop(out, variants, made_out)
+            raise
     elapsed = time.perf_counter() - t0
-    for v in variants:
-        rebuild_manifest(out / v.name, v.config)
-    return SweepSummary(len(variants), len(source.samples), todo, elapsed, out)
+    return SweepSummary(len(variants), len(source.samples), developed, elapsed, out)

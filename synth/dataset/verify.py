@@ -160,6 +160,35 @@ def check_sample(folder: Path, export: dict[str, Any], skip: frozenset[str] = fr
     return problems
 
 
+def missing_listed_samples(root: Path) -> list[str]:
+    """Sample folders ``manifest.json`` lists that are not complete on disk (deleted, or a
+    ``meta.json`` removed); empty when the dataset has no manifest. An unreadable manifest is an
+    :class:`~synth.errors.InputFileError`."""
+    from synth.dataset.writer import existing_samples
+
+    path = Path(root) / "manifest.json"
+    if not path.exists():
+        return []
+    manifest = read_json_mapping(path, "dataset manifest.json")
+    records = manifest.get("samples")
+    if not isinstance(records, list) or not all(isinstance(r, dict) and isinstance(r.get("name"), str) for r in records):
+        raise InputFileError(f"{path}: no list of samples with names; the file is incomplete or not written by synth")
+    on_disk = {p.name for p in existing_samples(Path(root)).values()}
+    return sorted(r["name"] for r in records if r["name"] not in on_disk)
+
+
+def require_listed_samples(root: Path, command: str) -> None:
+    """Refuse a dataset whose manifest lists samples that are missing: working on the rest would
+    give a partial result that looks whole (exit code 2, naming the samples)."""
+    missing = missing_listed_samples(root)
+    if missing:
+        shown = ", ".join(missing[:5]) + (f" (and {len(missing) - 5} more)" if len(missing) > 5 else "")
+        raise InputFileError(f"{Path(root) / 'manifest.json'}: lists {len(missing)} sample(s) that are missing from "
+                             f"{Path(root) / 'samples'}: {shown}; synth {command} works on whole datasets only: make "
+                             f"them again with `synth generate --resume` (a sweep variant: `synth sweep --resume`); "
+                             f"`synth check {root}` lists every problem")
+
+
 def check_dataset(out_dir: Path) -> tuple[int, list[str]]:
     """(number of complete samples checked, problems as ``"NNNNNN: what"`` / ``"dataset: what"``)."""
     from synth.dataset.executors import ERRORS_DIR

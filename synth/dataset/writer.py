@@ -31,6 +31,7 @@ writes ``DIR/paused-NNNNNN-<pid>`` (holding the temporary folder's path) and wai
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
 import json
@@ -39,6 +40,7 @@ import os
 import platform
 import shutil
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -63,10 +65,11 @@ from synth.render.passes import RenderedSample
 from synth.rig.geometry import StereoRig
 from synth.rig.pattern import Pattern, save_pattern
 from synth.scene.spec import SceneSpec, load_scene, save_scene
-from synth.scene.stats import scene_statistics
 
 FORMAT_VERSION = 1
 SAMPLES_DIR = "samples"
+#: Prefix of a sample folder being written (``samples/.tmp-NNNNNN-<pid>``; resume removes leftovers).
+TMP_PREFIX = ".tmp-"
 SPLITS = ("train", "val", "test")
 
 #: What each sample folder holds (``*`` marks optional files, see ``export`` in the config).
@@ -342,34 +345,28 @@ def write_sample(ctx: GenerationContext, samples_dir: Path, index: int, seed: in
     SampleWriteError
         A file could not be written; the partial folder is removed, complete samples untouched.
     """
+    from synth.io.atomic import FolderExistsError, atomic_folder
+
     final = samples_dir / sample_name(index)
-    tmp = samples_dir / f".tmp-{sample_name(index)}-{os.getpid()}"
+    name = sample_name(index)
     try:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
+        with atomic_folder(final, tmp_name=f"{TMP_PREFIX}{name}-{os.getpid()}", policy="keep_complete",
+                           complete=is_complete) as folder:
+            tmp = folder.tmp
+            write_sample_files(tmp, ctx, spec, rendered, images)
+            injected_failure_hook(index)
+            if t_start is not None:
+                rendered.timing_s["total_s"] = time.perf_counter() - t_start
+            meta = sample_meta(ctx, index, seed, spec, rendered, check, images)
+            write_json(tmp / "meta.json", meta)  # written last: its presence marks a complete folder
+            pause_before_rename_hook(index, tmp)
+    except FolderExistsError:
+        _refuse_existing(final)
     except OSError as exc:
-        raise SampleWriteError(f"sample {sample_name(index)}: {os_error_message(exc, 'create', tmp)}",
+        raise SampleWriteError(f"sample {name}: {os_error_message(exc, 'write', final)}",
                                fatal=_is_fatal(exc)) from exc
-    try:
-        write_sample_files(tmp, ctx, spec, rendered, images)
-        injected_failure_hook(index)
-        if t_start is not None:
-            rendered.timing_s["total_s"] = time.perf_counter() - t_start
-        meta = sample_meta(ctx, index, seed, spec, rendered, check, images)
-        write_json(tmp / "meta.json", meta)  # written last: its presence marks a complete folder
-        pause_before_rename_hook(index, tmp)
-        if is_complete(final):  # an identical sample (same config, seed, index) won the race
-            shutil.rmtree(tmp, ignore_errors=True)
-            return record_of(final, json.loads((final / "meta.json").read_text(encoding="utf-8")))
-        os.replace(tmp, final) if not final.exists() else _refuse_existing(final)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise SampleWriteError(f"sample {sample_name(index)}: {os_error_message(exc, 'write', tmp)}",
-                               fatal=_is_fatal(exc)) from exc
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    if folder.kept_existing:  # an identical sample (same config, seed, index) won the race
+        return record_of(final, json.loads((final / "meta.json").read_text(encoding="utf-8")))
     return record_of(final, meta)
 
 
@@ -409,83 +406,211 @@ def clean_partial(out_dir: Path) -> list[str]:
     removed = []
     if d.is_dir():
         for p in d.iterdir():
-            if p.name.startswith(".tmp-"):
+            if p.name.startswith(TMP_PREFIX):
                 shutil.rmtree(p, ignore_errors=True)
                 removed.append(p.name)
     return removed
 
 
+def config_differences(theirs: Any, mine: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """``(key path, value in mine, value in theirs)`` of every leaf where two config dicts differ."""
+    if isinstance(theirs, dict) and isinstance(mine, dict):
+        out: list[tuple[str, Any, Any]] = []
+        for k in sorted(set(theirs) | set(mine), key=str):
+            out += config_differences(theirs.get(k), mine.get(k), f"{prefix}{k}.")
+        return out
+    return [] if theirs == mine else [(prefix.rstrip("."), mine, theirs)]
+
+
+def _is_own_dataset(root: Path) -> bool:
+    return (root / "dataset.json").is_file() and not (root / "sweep.json").is_file()
+
+
 def check_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> int:
-    """What :func:`prepare_output` refuses, checked without writing anything (``--dry-run``
-    runs it too); returns the number of complete samples already in ``out_dir``."""
+    """What :func:`open_dataset` refuses, checked without writing anything (``--dry-run``
+    runs it too); returns the number of complete samples already in ``out_dir``.
+
+    Raises
+    ------
+    ConfigError
+        ``out_dir`` is a file or lies inside another dataset; ``resume`` into a folder that does
+        not exist or holds no dataset; a dataset made with another config (the message names the
+        differing keys and both values).
+    DatasetError
+        ``out_dir`` holds a dataset (without ``resume``) or files of the user's.
+    """
+    from synth.io.outputs import check_output_place
     from synth.io.text import read_json_mapping
 
-    if out_dir.exists() and not out_dir.is_dir():
+    if (out_dir.exists() or out_dir.is_symlink()) and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir} is a file, not a dataset folder; choose another --out")
+    check_output_place(out_dir, (), "--out", own_dataset=_is_own_dataset)
     ds = out_dir / "dataset.json"
     if ds.exists() or ds.is_symlink():
         old = read_json_mapping(ds, "synth dataset.json")
         if not resume:
             raise DatasetError(f"{out_dir} already holds a dataset; use --resume to finish it or choose another --out")
-        if old.get("config") != config_to_dict(cfg):
-            theirs = old.get("config") if isinstance(old.get("config"), dict) else {}
-            diff = sorted(k for k, v in config_to_dict(cfg).items() if theirs.get(k) != v)
-            raise DatasetError(f"{out_dir} was generated with another config (sections {diff} differ); --resume "
-                               f"needs the same config and seed: leave out --config to use {out_dir / 'config.yaml'}")
-    elif out_dir.is_dir() and any(out_dir.iterdir()) and not resume:
+        if isinstance(old.get("sweep"), dict):
+            raise ConfigError(f"--out {out_dir}: is a variant of a sweep (written by `synth sweep`), not a dataset "
+                              f"`synth generate` can resume; finish it with `synth sweep --resume`")
+        theirs = old.get("config") if isinstance(old.get("config"), dict) else {}
+        diff = config_differences(theirs, config_to_dict(cfg))
+        if diff:
+            shown = "; ".join(f"{k}: {mine!r} in this run, {their!r} in the dataset" for k, mine, their in diff[:4])
+            more = f" (and {len(diff) - 4} more)" if len(diff) > 4 else ""
+            raise ConfigError(f"--resume {out_dir}: the config differs from the dataset's in {shown}{more}; --resume "
+                              f"needs the dataset's own config: leave out --config, --seed and --set to use "
+                              f"{out_dir / 'config.yaml'}")
+    elif out_dir.is_dir() and any(out_dir.iterdir()):
+        if resume:
+            raise ConfigError(f"--resume {out_dir}: holds no dataset (no dataset.json) but other files; there is "
+                              f"nothing to resume, and synth never writes into a folder of yours: choose an empty or "
+                              f"new --out (without --resume)")
         raise DatasetError(f"{out_dir} is not empty and holds no dataset; choose an empty or new --out")
+    elif resume:
+        state = "is empty" if out_dir.is_dir() else "does not exist"
+        raise ConfigError(f"--resume {out_dir}: {state}; there is no dataset to resume (leave out --resume to "
+                          f"start a new one)")
     return len(existing_samples(out_dir))
 
 
-def prepare_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> None:
-    """Create (or, with ``resume``, re-open) a dataset folder; refuses a different config."""
+def _write_root(folder: Path, cfg: GenerateConfig, pattern: Pattern | None) -> None:
+    """The root files of a dataset; dataset.json last (it marks the folder as a dataset)."""
+    from synth.io.files import naming_file
+
+    (folder / SAMPLES_DIR).mkdir(exist_ok=True)
+    if not (folder / "config.yaml").exists():
+        with naming_file(folder / "config.yaml"):
+            save_config(cfg, folder / "config.yaml")
+    if pattern is not None and not all((folder / n).is_file() for n in PATTERN_FILES):
+        save_pattern(pattern, folder)
+    if not (folder / "dataset.json").exists():
+        write_json(folder / "dataset.json", {"format_version": FORMAT_VERSION, "synth_version": synth.__version__,
+                                             "config": config_to_dict(cfg), "sample_files": SAMPLE_FILES})
+
+
+@contextlib.contextmanager
+def open_dataset(out_dir: Path, cfg: GenerateConfig, resume: bool, pattern: Pattern | None = None) -> Iterator[None]:
+    """Create (or, with ``resume``, re-open) a dataset folder and hold its lock for the block.
+
+    A new dataset appears whole: its root files (config.yaml, the pattern, dataset.json) are
+    written into a temporary sibling that is renamed into place with its lock already held, so
+    a second run into the same ``--out`` at the same time is refused, naming the holder
+    (:mod:`synth.io.lock`). A re-opened dataset is locked first and checked again under the
+    lock; leftovers of killed runs (``samples/.tmp-*``) are removed then.
+
+    Raises
+    ------
+    ConfigError, DatasetError
+        As :func:`check_output`.
+    FolderLockedError
+        Another run holds the dataset.
+    OSError
+        From the storage (a new dataset's temporary folder is removed first).
+    """
+    from synth.io.lock import folder_lock, new_locked_folder
+
     check_output(out_dir, cfg, resume)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    ds = out_dir / "dataset.json"
-    (out_dir / SAMPLES_DIR).mkdir(exist_ok=True)
-    if not ds.exists() or not (out_dir / "config.yaml").exists():
-        # config.yaml first: dataset.json (written atomically) marks a dataset folder as complete
-        save_config(cfg, out_dir / "config.yaml")
-    if not ds.exists():
-        write_json(ds, {"format_version": FORMAT_VERSION, "synth_version": synth.__version__, "config": config_to_dict(cfg),
-                        "sample_files": SAMPLE_FILES})
+    if not resume and not (out_dir / "dataset.json").exists():
+        with new_locked_folder(out_dir, "--out", "synth generate", lambda tmp: _write_root(tmp, cfg, pattern)):
+            yield
+        return
+    with folder_lock(out_dir, "--out", "synth generate"):
+        check_output(out_dir, cfg, resume)  # again, now that no other run can change it
+        _write_root(out_dir, cfg, pattern)  # only what is missing
+        clean_partial(out_dir)
+        yield
+
+
+#: The pattern files at a dataset root (:func:`synth.rig.pattern.save_pattern`).
+PATTERN_FILES = ("pattern.png", "pattern_phase.exr", "pattern_phase.npy", "pattern.yaml")
 
 
 def write_pattern_files(out_dir: Path, pattern: Pattern) -> None:
     save_pattern(pattern, out_dir)
 
 
-def rebuild_manifest(out_dir: Path, cfg: GenerateConfig) -> dict[str, Any]:
-    """Manifest and split lists from the complete sample folders on disk."""
-    records = []
-    splits: dict[str, list[str]] = {s: [] for s in SPLITS}
-    from synth.io.text import read_json_mapping
+def _record_line(rec: dict[str, Any]) -> str:
+    from synth.io.text import json_text
 
-    for index, folder in sorted(existing_samples(out_dir).items()):
-        hint = f"remove {folder} and rerun `synth generate --resume` to render it again"
-        try:
-            meta = read_json_mapping(folder / "meta.json", "sample meta.json")
-            rec = record_of(folder, meta)
-        except InputFileError as exc:
-            raise InputFileError(f"{exc}; {hint}") from None
-        except (KeyError, TypeError, IndexError) as exc:
-            raise InputFileError(f"{folder / 'meta.json'}: incomplete (no {exc}); {hint}") from None
-        rec["split"] = split_of(cfg.seed, index, cfg.export.split_ratios)
-        records.append(rec)
-        rel = f"{SAMPLES_DIR}/{folder.name}"
-        splits[rec["split"]].append(f"{rel}/im0.png {rel}/im1.png {rel}/disp0.pfm")
-    (out_dir / "splits").mkdir(exist_ok=True)
-    for s, lines in splits.items():
-        (out_dir / "splits" / f"{s}.txt").write_text("".join(line + "\n" for line in lines), encoding="utf-8")
-    errs = [r["gt_max_reprojection_error_px"] for r in records]
-    manifest = {
-        "format_version": FORMAT_VERSION,
-        "num_samples": len(records),
-        "splits": {s: len(v) for s, v in splits.items()},
-        "worst_gt_reprojection_error_px": max(errs) if errs else None,
-        "ppn_decoder": cfg.ppn.decoder,
-        "scene_statistics": scene_statistics([load_scene(f / "scene.yaml") for _, f in sorted(existing_samples(out_dir).items())]),
-        "samples": records,
-    }
-    write_json(out_dir / "manifest.json", manifest)
+    return json_text(rec, indent=None)
+
+
+def rebuild_manifest(out_dir: Path, cfg: GenerateConfig) -> dict[str, Any]:
+    """Manifest and split lists from the complete sample folders on disk; returns the manifest
+    without its ``samples`` list (``num_samples``, ``splits``, ``worst_gt_reprojection_error_px``,
+    ``data_disparity_range_px``, ``scene_statistics``, ...).
+
+    One pass over the samples that never holds their records: each record goes to a temporary
+    file as it is read, and the split lists are written line by line, so memory does not grow
+    with the number of samples. Every file is written under a temporary name and renamed.
+    """
+    from synth.io.files import naming_file
+    from synth.io.text import json_text, read_json_mapping
+    from synth.scene.stats import SceneStatistics
+
+    counts = {s: 0 for s in SPLITS}
+    worst: float | None = None
+    d_lo, d_hi, n_gt = math.inf, -math.inf, 0
+    scenes = SceneStatistics()
+    splits_dir = out_dir / "splits"
+    splits_dir.mkdir(exist_ok=True)
+    pid = os.getpid()
+    tmp_records = out_dir / f".manifest-records.{pid}.tmp"
+    tmp_splits = {s: splits_dir / f".{s}.txt.{pid}.tmp" for s in SPLITS}
+    tmp_manifest = out_dir / f".manifest.json.{pid}.tmp"
+    n = 0
+    try:
+        with contextlib.ExitStack() as files:
+            rec_f = files.enter_context(open(tmp_records, "w", encoding="utf-8"))
+            split_f = {s: files.enter_context(open(p, "w", encoding="utf-8")) for s, p in tmp_splits.items()}
+            for index, folder in sorted(existing_samples(out_dir).items()):
+                hint = f"remove {folder} and rerun `synth generate --resume` to render it again"
+                try:
+                    meta = read_json_mapping(folder / "meta.json", "sample meta.json")
+                    rec = record_of(folder, meta)
+                except InputFileError as exc:
+                    raise InputFileError(f"{exc}; {hint}") from None
+                except (KeyError, TypeError, IndexError) as exc:
+                    raise InputFileError(f"{folder / 'meta.json'}: incomplete (no {exc}); {hint}") from None
+                rec["split"] = split_of(cfg.seed, index, cfg.export.split_ratios)
+                with naming_file(tmp_records):
+                    rec_f.write(("," if n else "") + "\n    " + _record_line(rec))
+                rel = f"{SAMPLES_DIR}/{folder.name}"
+                with naming_file(splits_dir / f"{rec['split']}.txt"):
+                    split_f[rec["split"]].write(f"{rel}/im0.png {rel}/im1.png {rel}/disp0.pfm\n")
+                counts[rec["split"]] += 1
+                err = rec["gt_max_reprojection_error_px"]
+                if err is not None:
+                    worst = err if worst is None else max(worst, err)
+                rng = rec.get("disparity_range_px")
+                if rng and len(rng) == 2 and rng[1] is not None and rng[1] > 0 and math.isfinite(rng[0]) \
+                        and math.isfinite(rng[1]):
+                    d_lo, d_hi, n_gt = min(d_lo, rng[0]), max(d_hi, rng[1]), n_gt + 1
+                scenes.add(load_scene(folder / "scene.yaml"))
+                n += 1
+        manifest = {
+            "format_version": FORMAT_VERSION,
+            "num_samples": n,
+            "splits": counts,
+            "worst_gt_reprojection_error_px": worst,
+            "data_disparity_range_px": [d_lo, d_hi] if n_gt else None,
+            "num_samples_with_gt": n_gt,
+            "ppn_decoder": cfg.ppn.decoder,
+            "scene_statistics": scenes.result(),
+        }
+        head = json_text(manifest).rstrip().removesuffix("}").rstrip()
+        with naming_file(out_dir / "manifest.json"), open(tmp_manifest, "w", encoding="utf-8") as out, \
+                open(tmp_records, encoding="utf-8") as rec_in:
+            out.write(head + ',\n  "samples": [')
+            while chunk := rec_in.read(1 << 20):
+                out.write(chunk)
+            out.write(("\n  " if n else "") + "]\n}\n")
+        for s, p in tmp_splits.items():
+            os.replace(p, splits_dir / f"{s}.txt")
+        os.replace(tmp_manifest, out_dir / "manifest.json")
+    finally:
+        for p in (tmp_records, tmp_manifest, *tmp_splits.values()):
+            with contextlib.suppress(OSError):
+                p.unlink()
     return manifest

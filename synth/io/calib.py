@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from synth.errors import InputFileError
+from synth.io.files import write_bytes
 from synth.io.text import read_text_file
 
 __all__ = ["read_calib", "write_calib"]
@@ -163,8 +164,7 @@ def write_calib(
         f"dyavg={_number(dyavg, 'dyavg')}",
         f"dymax={_number(dymax, 'dymax')}",
     ]
-    with open(path, "w", encoding="ascii", newline="\n") as f:
-        f.write("\n".join(lines) + "\n")
+    write_bytes(path, ("\n".join(lines) + "\n").encode("ascii"))
 
 
 def read_calib(path: str | os.PathLike[str]) -> dict[str, Any]:

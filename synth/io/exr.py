@@ -16,6 +16,7 @@ does, and what we rely on or work around here:
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Mapping
 from typing import Final, Literal
@@ -25,6 +26,7 @@ import numpy.typing as npt
 import OpenEXR
 
 from synth.errors import InputFileError
+from synth.io.files import NOT_WRITABLE_ERRNOS, FULL_DISK_ERRNOS
 from synth.io.native_output import captured_native_output
 from synth.registry import Registry
 
@@ -141,7 +143,30 @@ def write_exr(
                 )
             out[channel_name] = np.ascontiguousarray(plane)
     header = {"compression": comp, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, out).write(name)
+    write_exr_file(name, header, out)
+
+
+#: errno values whose ``strerror`` OpenEXR puts into the message of a failed write.
+_EXR_WRITE_ERRNOS = (*sorted(FULL_DISK_ERRNOS), *sorted(NOT_WRITABLE_ERRNOS), errno.ENOENT, errno.ENOTDIR, errno.EIO)
+
+
+def write_exr_file(path: str, header: dict, channels: dict[str, np.ndarray]) -> None:
+    """``OpenEXR.File(header, channels).write(path)``, with the library's failure turned into an
+    ``OSError`` naming ``path``.
+
+    OpenEXR raises a ``RuntimeError`` whose text ends in the C library's ``strerror`` (measured:
+    'Failed to write pixel data to image file "x.exr". No space left on device.' on a full
+    tmpfs); the errno is recovered from that text, so that a full disk stops a run as every
+    other full-disk write does.
+    """
+    try:
+        OpenEXR.File(header, channels).write(path)
+    except RuntimeError as exc:
+        text = " ".join(str(exc).split())
+        code = next((e for e in _EXR_WRITE_ERRNOS if os.strerror(e) in text), None)
+        if code is None:
+            raise OSError(errno.EIO, f"OpenEXR could not write the file: {text}", path) from None
+        raise OSError(code, os.strerror(code), path) from None
 
 
 def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

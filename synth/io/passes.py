@@ -33,6 +33,7 @@ import numpy.typing as npt
 import OpenEXR
 
 from synth.errors import InputFileError
+from synth.io.exr import write_exr_file
 from synth.registry import Registry
 
 __all__ = ["PASS_ENCODINGS", "PRIMARY_SPLITS", "StoredPass", "primary_channel_shares", "read_pass", "stored_passes", "write_pass"]
@@ -193,7 +194,7 @@ def write_pass(path: str | os.PathLike[str], total: np.ndarray, primaries: np.nd
             continue
         for name, c in zip(channel_names(layer, 3), range(3)):
             channels[name] = np.ascontiguousarray(stored[..., c])
-    OpenEXR.File(header, channels).write(os.fspath(path))
+    write_exr_file(os.fspath(path), header, channels)
 
 
 def read_pass(path: str | os.PathLike[str]) -> StoredPass:

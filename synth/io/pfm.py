@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from synth.errors import InputFileError
+from synth.io.files import naming_file
 from synth.io.text import read_bytes_file
 
 __all__ = ["read_pfm", "write_pfm"]
@@ -98,7 +99,7 @@ def write_pfm(path: str | os.PathLike[str], array: npt.ArrayLike, scale: float =
     header = magic + b"\n" + f"{width} {height}\n-{scale!r}\n".encode("ascii")
     # PFM stores the bottom image row first.
     payload = np.ascontiguousarray(data[::-1]).tobytes()
-    with open(path, "wb") as f:
+    with naming_file(path), open(path, "wb") as f:
         f.write(header)
         f.write(payload)
 

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from synth.errors import InputFileError
+from synth.io.files import write_bytes
 from synth.io.native_output import captured_native_output
 from synth.io.text import read_bytes_file
 
@@ -52,8 +53,7 @@ def _encode(path: str | os.PathLike[str], image: np.ndarray) -> None:
         raise OSError(
             f"{os.fspath(path)}: OpenCV failed to encode a PNG of shape {list(image.shape)}"
         )
-    with open(path, "wb") as f:
-        f.write(buf.tobytes())
+    write_bytes(path, buf.tobytes())
 
 
 def _check(

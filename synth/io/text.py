@@ -8,23 +8,17 @@ column 1: Expecting value)``.
 
 from __future__ import annotations
 
-import errno
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
 
 from synth.errors import InputFileError
+from synth.io.files import os_reason
 
-__all__ = ["os_reason", "read_bytes_file", "read_json_file", "read_json_mapping", "read_text_file", "read_yaml_file",
-           "require_key", "write_json"]
-
-
-def os_reason(exc: OSError) -> str:
-    """``"Permission denied (EACCES)"``: the reason of an OS error with its errno name."""
-    code = errno.errorcode.get(exc.errno, "") if exc.errno is not None else ""
-    reason = exc.strerror or str(exc) or type(exc).__name__
-    return reason + (f" ({code})" if code else "")
+__all__ = ["json_text", "os_reason", "read_bytes_file", "read_json_file", "read_json_mapping", "read_text_file",
+           "read_yaml_file", "require_key", "write_json"]
 
 
 def read_bytes_file(path: str | os.PathLike[str], what: str = "file") -> bytes:
@@ -96,27 +90,52 @@ def require_key(data: Any, path: str | os.PathLike[str], *keys: str) -> Any:
     return cur
 
 
-def _json_default(o: Any) -> Any:
+def _plain(o: Any) -> Any:
+    """``o`` as plain JSON data: numpy arrays and scalars, paths, tuples and sets become lists,
+    numbers and strings; a float that is not finite (NaN, +-inf) becomes ``None`` (JSON null)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if o is None or isinstance(o, (str, bool, int)):
+        return o
+    if isinstance(o, dict):
+        return {str(k) if not isinstance(k, str) else k: _plain(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple, set, frozenset)):
+        return [_plain(v) for v in (sorted(o) if isinstance(o, (set, frozenset)) else o)]
+    if isinstance(o, Path):
+        return str(o)
     import numpy as np
 
     if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
+        return _plain(o.tolist())
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return _plain(o.item())
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def json_text(data: Any, indent: int | None = 2) -> str:
+    """Standard JSON text of ``data`` (what every JSON file synth writes holds): numpy values
+    and paths as plain JSON, and a value that is not finite as ``null``, never the bare ``NaN``
+    or ``Infinity`` that strict JSON readers refuse.
+
+    >>> json_text({"epe": float("inf"), "n": 3}, indent=None)
+    '{"epe": null, "n": 3}'
+    """
+    return json.dumps(_plain(data), indent=indent, allow_nan=False) + ("\n" if indent is not None else "")
+
+
 def write_json(path: str | os.PathLike[str], data: Any) -> None:
-    """Write JSON atomically (a temporary name in the same folder, then a rename); numpy arrays
-    and scalars and paths become plain JSON. The reader is :func:`read_json_file`."""
+    """Write :func:`json_text` of ``data`` atomically (a temporary name in the same folder, then
+    a rename); an error of the storage names the file. The reader is :func:`read_json_file`."""
     path = Path(path)
-    text = json.dumps(data, indent=2, default=_json_default, allow_nan=True) + "\n"
+    text = json_text(data)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_text(text, encoding="utf-8")
+        with open(tmp, "wb") as f:
+            f.write(text.encode("utf-8"))
         os.replace(tmp, path)
+    except OSError as exc:  # named by the file the user knows, not by its temporary name
+        tmp.unlink(missing_ok=True)
+        raise type(exc)(exc.errno, exc.strerror or str(exc), os.fspath(path)) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

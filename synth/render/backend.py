@@ -92,14 +92,48 @@ def _cuda_available() -> bool:
     return ctypes.util.find_library("cuda") is not None or Path("/dev/nvidia0").exists()
 
 
+#: Environment variable that forces a Mitsuba variant.
+VARIANT_ENV = "SYNTH_VARIANT"
+
+
+def check_forced_variant() -> str | None:
+    """The variant ``SYNTH_VARIANT`` forces (None when unset), refused with a
+    :class:`~synth.errors.ConfigError` naming the variable when this Mitsuba build has no such
+    variant (``--dry-run`` runs it; importing Mitsuba takes a second, nothing renders)."""
+    forced = os.environ.get(VARIANT_ENV, "").strip()
+    if not forced:
+        return None
+    available = sorted(_import_mitsuba().variants())
+    if forced not in available:
+        from synth.errors import ConfigError
+
+        spectral = [v for v in available if "spectral" in v]
+        raise ConfigError(f"{VARIANT_ENV}={forced!r}: not a variant of this Mitsuba build; set it to one of "
+                          f"{spectral or available}, or unset {VARIANT_ENV} to choose automatically")
+    return forced
+
+
 @lru_cache(maxsize=1)
-def mitsuba() -> ModuleType:
-    """Import Mitsuba with a spectral variant set (chosen once per process)."""
-    forced = os.environ.get("SYNTH_VARIANT")
-    llvm = find_libllvm()
+def _libllvm() -> str | None:
+    return find_libllvm()
+
+
+def _import_mitsuba() -> ModuleType:
+    """``import mitsuba``, with ``DRJIT_LIBLLVM_PATH`` pointing at a libLLVM >= 16 first."""
+    llvm = _libllvm()
     if llvm:
         os.environ["DRJIT_LIBLLVM_PATH"] = llvm
     import mitsuba as mi
+
+    return mi
+
+
+@lru_cache(maxsize=1)
+def mitsuba() -> ModuleType:
+    """Import Mitsuba with a spectral variant set (chosen once per process)."""
+    forced = check_forced_variant()
+    llvm = _libllvm()
+    mi = _import_mitsuba()
 
     available = set(mi.variants())
     order = [forced] if forced else list(VARIANT_PREFERENCE)
@@ -118,6 +152,9 @@ def mitsuba() -> ModuleType:
             return mi
         except Exception as exc:  # noqa: BLE001 - report every failed variant together
             errors.append(f"{variant}: {exc}")
+    if forced:
+        raise BackendError(f"{VARIANT_ENV}={forced!r}: cannot use this variant: {'; '.join(errors)}; unset "
+                           f"{VARIANT_ENV} to choose automatically")
     raise BackendError("no usable Mitsuba variant:\n  " + "\n  ".join(errors))
 
 

@@ -357,9 +357,14 @@ def save_pattern(pattern: Pattern, out_dir: str | Path) -> dict[str, str]:
     dict
         ``{"png", "phase_exr", "phase_npy", "config"}`` -> file name inside ``out_dir``.
     """
+    import io
+
     import cv2
     import OpenEXR
     import yaml
+
+    from synth.io.exr import write_exr_file
+    from synth.io.files import write_bytes, write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -370,14 +375,19 @@ def save_pattern(pattern: Pattern, out_dir: str | Path) -> dict[str, str]:
         "config": "pattern.yaml",
     }
     bgr = np.ascontiguousarray(rgb_to_uint8(pattern.rgb)[..., ::-1])  # cv2 wants BGR
-    if not cv2.imwrite(str(out / names["png"]), bgr):
-        raise OSError(f"cv2 could not write {out / names['png']}")
+    ok, png = cv2.imencode(".png", bgr)  # OpenCV's default settings: the bytes of earlier versions
+    if not ok:
+        raise OSError(f"OpenCV could not encode {out / names['png']}")
+    write_bytes(out / names["png"], png.tobytes())
     phase = np.ascontiguousarray(pattern.phase_rad, dtype=np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, {"phase": phase}).write(str(out / names["phase_exr"]))
-    np.save(out / names["phase_npy"], phase)
-    with open(out / names["config"], "w", encoding="utf-8") as fh:
-        yaml.safe_dump(pattern.config.model_dump(mode="json"), fh, sort_keys=False)
+    write_exr_file(str(out / names["phase_exr"]), header, {"phase": phase})
+    # np.save straight into a file reports a short write without an errno ("N requested and M
+    # written"); the bytes are made in memory and written in one call that names the file
+    buf = io.BytesIO()
+    np.save(buf, phase)
+    write_bytes(out / names["phase_npy"], buf.getvalue())
+    write_text(out / names["config"], yaml.safe_dump(pattern.config.model_dump(mode="json"), sort_keys=False))
     return names
 
 

@@ -355,8 +355,9 @@ def save_scene(spec: SceneSpec, path: str | Path) -> Path:
     """Write ``spec`` as YAML to ``path`` (parent folders are created)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    with open(p, "w", encoding="utf-8", newline="\n") as fh:
-        fh.write(scene_to_yaml(spec))
+    from synth.io.files import write_text
+
+    write_text(p, scene_to_yaml(spec))
     return p
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -10,61 +11,83 @@ import numpy as np
 
 from synth.scene.spec import SceneSpec, load_scene
 
-__all__ = ["scene_statistics", "dataset_scene_specs", "format_statistics"]
+__all__ = ["SceneStatistics", "scene_statistics", "dataset_scene_specs", "format_statistics"]
 
 
-def _dist(values: list[float]) -> dict[str, float] | None:
-    if not values:
+def _dist(values) -> dict[str, float] | None:
+    if not len(values):
         return None
     a = np.asarray(values, float)
     return {"min": float(a.min()), "median": float(np.median(a)), "mean": float(a.mean()), "max": float(a.max())}
 
 
-def scene_statistics(specs: list[SceneSpec]) -> dict[str, Any]:
-    """Summary (plain JSON data) of a list of scene specs: counts per shape kind, layout-role,
-    material kind, reflectance source, albedo class, metal, texture kind, illuminant and ambient
-    setup, plus distributions of the object count, the ambient/projector ratio and the mean
-    reflectance (over 400..700 nm) of object materials."""
-    kinds, roles, mats, sources, albedo, metals, textures = (Counter() for _ in range(7))
-    illums, setups = Counter(), Counter()
-    n_obj, ratios, mean_refl = [], [], []
-    for spec in specs:
-        n_obj.append(sum(s.role == "object" for s in spec.shapes))
+class SceneStatistics:
+    """:func:`scene_statistics` one spec at a time (:meth:`add`, then :meth:`result`): a
+    dataset's manifest is rebuilt without holding its scenes; what it keeps per scene is a few
+    float64 values for the medians (``array('d')``, 8 bytes each)."""
+
+    def __init__(self) -> None:
+        from array import array
+
+        self.kinds, self.roles, self.mats, self.sources, self.albedo, self.metals, self.textures = (
+            Counter() for _ in range(7))
+        self.illums, self.setups = Counter(), Counter()
+        self.n_obj, self.ratios, self.mean_refl = array("d"), array("d"), array("d")
+        self.num_scenes = 0
+
+    def add(self, spec: SceneSpec) -> None:
+        self.num_scenes += 1
+        self.n_obj.append(sum(s.role == "object" for s in spec.shapes))
         for s in spec.shapes:
-            kinds[s.kind] += 1
-            roles[s.role] += 1
+            self.kinds[s.kind] += 1
+            self.roles[s.role] += 1
             m = s.material
-            mats[m.kind] += 1
+            self.mats[m.kind] += 1
             parts = m.label.split(",")
-            sources[parts[0].split(":")[0] or "unlabelled"] += 1
-            albedo["dark" if "dark" in parts else "bright" if "bright" in parts else "as_drawn"] += 1
+            self.sources[parts[0].split(":")[0] or "unlabelled"] += 1
+            self.albedo["dark" if "dark" in parts else "bright" if "bright" in parts else "as_drawn"] += 1
             if m.kind in ("roughconductor", "conductor"):
-                metals[m.conductor] += 1
+                self.metals[m.conductor] += 1
             else:
                 wl = np.asarray(m.reflectance.wavelength_nm)
                 grid = np.arange(400.0, 701.0, 10.0)
-                mean_refl.append(float(np.mean(np.interp(grid, wl, m.reflectance.value))))
-            textures[m.texture.kind if m.texture is not None else "none"] += 1
-        illums[spec.ambient.illuminant] += 1
-        setups["+".join(["constant"] * (spec.ambient.radiance_w_m2_sr_nm > 0) + [li.kind for li in spec.ambient.lights]) or "off"] += 1
+                self.mean_refl.append(float(np.mean(np.interp(grid, wl, m.reflectance.value))))
+            self.textures[m.texture.kind if m.texture is not None else "none"] += 1
+        self.illums[spec.ambient.illuminant] += 1
+        self.setups["+".join(["constant"] * (spec.ambient.radiance_w_m2_sr_nm > 0)
+                             + [li.kind for li in spec.ambient.lights]) or "off"] += 1
         if spec.ambient.ratio_to_projector is not None:
-            ratios.append(spec.ambient.ratio_to_projector)
-    srt = lambda c: dict(sorted(c.items()))  # noqa: E731
-    return {
-        "num_scenes": len(specs),
-        "objects_per_scene": _dist(n_obj),
-        "shape_kinds": srt(kinds),
-        "shape_roles": srt(roles),
-        "material_kinds": srt(mats),
-        "reflectance_sources": srt(sources),
-        "albedo_classes": srt(albedo),
-        "metals": srt(metals),
-        "textures": srt(textures),
-        "mean_reflectance_400_700nm": _dist(mean_refl),
-        "illuminants": srt(illums),
-        "ambient_setups": srt(setups),
-        "ambient_ratio_to_projector": _dist(ratios),
-    }
+            self.ratios.append(spec.ambient.ratio_to_projector)
+
+    def result(self) -> dict[str, Any]:
+        srt = lambda c: dict(sorted(c.items()))  # noqa: E731
+        n_obj = self.n_obj.tolist()
+        return {
+            "num_scenes": self.num_scenes,
+            "objects_per_scene": _dist(n_obj),
+            "shape_kinds": srt(self.kinds),
+            "shape_roles": srt(self.roles),
+            "material_kinds": srt(self.mats),
+            "reflectance_sources": srt(self.sources),
+            "albedo_classes": srt(self.albedo),
+            "metals": srt(self.metals),
+            "textures": srt(self.textures),
+            "mean_reflectance_400_700nm": _dist(self.mean_refl),
+            "illuminants": srt(self.illums),
+            "ambient_setups": srt(self.setups),
+            "ambient_ratio_to_projector": _dist(self.ratios),
+        }
+
+
+def scene_statistics(specs: Iterable[SceneSpec]) -> dict[str, Any]:
+    """Summary (plain JSON data) of scene specs: counts per shape kind, layout-role,
+    material kind, reflectance source, albedo class, metal, texture kind, illuminant and ambient
+    setup, plus distributions of the object count, the ambient/projector ratio and the mean
+    reflectance (over 400..700 nm) of object materials."""
+    acc = SceneStatistics()
+    for spec in specs:
+        acc.add(spec)
+    return acc.result()
 
 
 def dataset_scene_specs(dataset_dir: str | Path) -> list[SceneSpec]:
