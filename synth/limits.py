@@ -161,16 +161,18 @@ def sample_disk_bytes(cfg, rig) -> int:
 
 
 def free_disk_bytes(path: str | Path) -> int | None:
-    """Free bytes (for this user) on the file system of ``path`` or its nearest existing parent."""
+    """Free bytes (for this user) on the file system of ``path`` or its nearest existing parent;
+    None where that cannot be told."""
     import shutil
 
     p = Path(os.path.abspath(path))
     while not p.exists() and p != p.parent:
         p = p.parent
     try:
-        return int(shutil.disk_usage(p).free)
+        usage = shutil.disk_usage(p)
     except OSError:
         return None
+    return int(usage.free) if usage.total > 0 else None  # a pseudo file system (/proc) has no size
 
 
 @dataclass(frozen=True)

@@ -144,7 +144,7 @@ _CONTEXTS: dict[str, GenerationContext] = {}
 def context_for(cfg: GenerateConfig) -> GenerationContext:
     """:meth:`GenerationContext.build` of a config, built once per process and config (sweeps,
     pool workers and on-the-fly development call it per sample)."""
-    key = json.dumps(config_to_dict(cfg), sort_keys=True)
+    key = json.dumps(config_to_dict(cfg), sort_keys=True)  # not written anywhere: a cache key
     ctx = _CONTEXTS.get(key)
     if ctx is None:
         if len(_CONTEXTS) >= 16:

@@ -15,14 +15,16 @@ OpenEXR) print on the file descriptors. For each case it asserts
 
 The classes, crossed with every command that reads or writes such a thing: bytes that are not
 UTF-8; a folder where a file is expected and a file where a folder is expected; outputs that
-cannot be written (a path through a regular file, /proc, a read-only folder when not root);
-empty files; truncated and corrupt files of every format of a sample (PNG, PFM, EXR, JSON, YAML,
+cannot be written (a path through a regular file, /proc, a folder that refuses writes, as root too:
+see ``tests/faults.py``); outputs on their own inputs, inside a dataset or over a user's folder or
+file; empty files; truncated and corrupt files of every format of a sample (PNG, PFM, EXR, JSON, YAML,
 calib.txt, split lists, the checkpoint), ``meta.json`` and ``dataset.json`` included; NaN and huge
 values (config, CLI numbers, calib.txt, GT).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 from collections.abc import Callable
@@ -37,7 +39,6 @@ from synth.cli import main
 pytestmark = pytest.mark.render
 
 UNDECODABLE = b"\xff\xfe\x00\x81 not UTF-8 \xc3\x28\n"
-IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +98,20 @@ class Workspace:
     def out(self) -> Path:
         return self.root / "out"
 
+    @property
+    def read_only(self) -> Path:
+        """The folder a ReadOnlyFolder fault makes refuse writes (made by the test)."""
+        return self.root / "ro"
+
+    @property
+    def user_folder(self) -> Path:
+        """A folder of the user's, with a file synth did not write."""
+        p = self.root / "mine"
+        if not p.exists():
+            p.mkdir()
+            (p / "notes.txt").write_text("my notes\n")
+        return p
+
     def file(self, name: str, data: bytes) -> Path:
         p = self.root / name
         p.write_bytes(data)
@@ -138,6 +153,16 @@ def nan_disparity(p: Path) -> Path:
     d[d.shape[0] // 2, :] = np.nan
     p.unlink()
     p.write_bytes(f"Pf\n{d.shape[1]} {d.shape[0]}\n-1.0\n".encode() + np.ascontiguousarray(d[::-1], "<f4").tobytes())
+    return p
+
+
+def all_inf(p: Path) -> Path:
+    """A disparity PFM with no GT at all (+inf everywhere)."""
+    from synth.io import read_pfm, write_pfm
+
+    d = read_pfm(p)
+    p.unlink()
+    write_pfm(p, np.full_like(d, np.inf))
     return p
 
 
@@ -215,7 +240,8 @@ CASES: list[Case] = [
     ("graycode-sweep-nan", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.out), "--sweep", "exposure_s=nan"], 2, "exposure_s"),
     ("graycode-sweep-bad-value", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.out), "--sweep", "exposure_s=-1"], 2, "exposure_s"),
     ("graycode-out-through-file", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.blocker / "g")], 1, "blocker"),
-    ("graycode-out-not-empty", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.root)], 2, "not empty"),
+    ("graycode-out-contains-input", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.root)], 2, "contains the input SCENE"),
+    ("graycode-out-not-empty", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.user_folder)], 2, "not empty"),
     # ---- check
     ("check-dataset-is-file", lambda w: ["check", str(w.blocker)], 2, "blocker"),
     ("check-dataset-json-undecodable", lambda w: then(undecodable(w.ds / "dataset.json"), ["check", str(w.ds)]), 2, "dataset.json: not UTF-8"),
@@ -232,7 +258,13 @@ CASES: list[Case] = [
     ("eval-ppn-truncated", lambda w: then(each(w, "ppn1.png", truncated), ["eval", str(w.ds), "--method", "sgbm", "--input", "ppn", "--split", "train"]), 2, "ppn1.png"),
     ("eval-dataset-is-file", lambda w: ["eval", str(w.blocker), "--method", "sgbm"], 2, "blocker"),
     ("eval-pred-is-file", lambda w: ["eval", str(w.ds), "--pred", str(w.blocker)], 2, "blocker"),
-    ("eval-pred-truncated", lambda w: then(each(w, "disp0.pfm", truncated), ["eval", str(w.ds), "--split", "train", "--pred", str(w.ds)]), 2, "disp0.pfm"),
+    ("eval-pred-truncated", lambda w: then(each(w, "disp0.pfm", truncated), ["eval", str(w.ds), "--split", "train", "--pred", str(w.ds), "--json", str(w.out / "r.json")]), 2, "disp0.pfm"),
+    ("eval-pred-dataset-json-inside", lambda w: ["eval", str(w.ds), "--split", "train", "--pred", str(w.ds)], 2, "lies inside the input DATASET"),
+    ("eval-json-over-dataset-file", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--json", str(w.sample / "meta.json")], 2, "lies inside the input DATASET"),
+    ("eval-json-over-user-file", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--json", str(w.user_folder / "notes.txt")], 2, "was not written by synth eval"),
+    ("eval-json-device", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--json", "/dev/null"], 2, "device"),
+    ("eval-save-pred-user-folder", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--save-pred", str(w.user_folder)], 2, "not empty"),
+    ("eval-split-no-valid-gt", lambda w: then(each(w, "disp0.pfm", all_inf), ["eval", str(w.ds), "--method", "sgbm", "--split", "train"]), 2, "no pixel with valid GT"),
     ("eval-json-through-file", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--json", str(w.blocker / "r.json")], 1, "blocker"),
     ("eval-json-is-folder", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--json", str(w.root)], 2, "is a folder"),
     ("eval-max-disp-nan", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--max-disp", "nan"], 2, "--max-disp"),
@@ -243,7 +275,13 @@ CASES: list[Case] = [
     ("export-split-undecodable", lambda w: then(undecodable(w.ds / "splits" / "val.txt"), ["export", str(w.ds), "--out", str(w.out)]), 2, "val.txt: not UTF-8"),
     ("export-dataset-is-file", lambda w: ["export", str(w.blocker), "--out", str(w.out)], 2, "blocker"),
     ("export-out-through-file", lambda w: ["export", str(w.ds), "--out", str(w.blocker / "sf")], 1, "blocker"),
-    ("export-out-other-folder", lambda w: ["export", str(w.ds), "--out", str(w.root)], 2, "not empty"),
+    ("export-out-contains-input", lambda w: ["export", str(w.ds), "--out", str(w.root), "--force"], 2, "contains the input DATASET"),
+    ("export-out-is-input", lambda w: ["export", str(w.ds), "--out", str(w.ds), "--force"], 2, "is the input DATASET"),
+    ("export-out-inside-input", lambda w: ["export", str(w.ds), "--out", str(w.ds / "sf"), "--force"], 2, "lies inside the input DATASET"),
+    ("export-out-other-folder", lambda w: ["export", str(w.ds), "--out", str(w.user_folder), "--force"], 2, "holds no earlier export"),
+    ("export-meta-empty", lambda w: then(empty(w.sample / "meta.json"), ["export", str(w.ds), "--out", str(w.out)]), 2, "meta.json: empty"),
+    ("export-scale-tiny", lambda w: ["export", str(w.ds), "--out", str(w.out), "--scale", "1e-9"], 2, "--scale"),
+    ("export-sample-deleted", lambda w: then(shutil.rmtree(w.ds / "samples" / "000001"), ["export", str(w.ds), "--out", str(w.out)]), 2, "000001"),
     ("export-scale-nan", lambda w: ["export", str(w.ds), "--out", str(w.out), "--scale", "nan"], 2, "--scale"),
     ("export-scale-huge", lambda w: ["export", str(w.ds), "--out", str(w.out), "--scale", "1e308"], 2, "--scale"),
     ("export-crop-huge", lambda w: ["export", str(w.ds), "--out", str(w.out), "--crop", "100000", "100000"], 2, "--crop"),
@@ -261,6 +299,10 @@ CASES: list[Case] = [
     ("pointcloud-out-through-file", lambda w: ["pointcloud", str(w.sample), "--out", str(w.blocker / "x.ply")], 1, "blocker"),
     ("pointcloud-out-is-folder", lambda w: ["pointcloud", str(w.sample), "--out", str(w.root)], 2, "is a folder"),
     ("pointcloud-error-max-inf", lambda w: ["pointcloud", str(w.sample), "--pred", str(w.sample / "disp0.pfm"), "--error-max-mm", "inf", "--out", str(w.out / "x.ply")], 2, "--error-max-mm"),
+    ("pointcloud-out-over-gt", lambda w: ["pointcloud", str(w.sample), "--out", str(w.sample / "disp0.pfm")], 2, "lies inside the input SAMPLE"),
+    ("pointcloud-out-over-pred", lambda w: ["pointcloud", str(w.sample), "--pred", str(w.file("p.pfm", (w.sample / "disp0.pfm").read_bytes())), "--out", str(w.root / "p.pfm")], 2, "is the input --pred"),
+    ("pointcloud-out-over-user-file", lambda w: ["pointcloud", str(w.sample), "--out", str(w.file("mine.ply", b"ply\nmy own\n"))], 2, "was not written by synth pointcloud"),
+    ("pointcloud-disp-all-inf", lambda w: then(all_inf(w.sample / "disp0.pfm"), ["pointcloud", str(w.sample), "--out", str(w.out / "x.ply")]), 2, "no finite value"),
     # ---- stats
     ("stats-scene-undecodable", lambda w: then(undecodable(w.sample / "scene.yaml"), ["stats", str(w.ds)]), 2, "scene.yaml: not UTF-8"),
     ("stats-disp-truncated", lambda w: then(truncated(w.sample / "disp0.pfm"), ["stats", str(w.ds)]), 2, "disp0.pfm"),
@@ -269,6 +311,11 @@ CASES: list[Case] = [
     ("stats-dataset-is-file", lambda w: ["stats", str(w.blocker)], 2, "blocker"),
     ("stats-out-through-file", lambda w: ["stats", str(w.ds), "--out", str(w.blocker / "st")], 1, "blocker"),
     ("stats-network-max-nan", lambda w: ["stats", str(w.ds), "--network-max-disp", "nan"], 2, "--network-max-disp"),
+    ("stats-dataset-json-garbage", lambda w: then(w.ds.joinpath("dataset.json").write_text("{garbage"), ["stats", str(w.ds)]), 2, "dataset.json: not valid JSON"),
+    ("stats-dataset-json-foreign", lambda w: then(w.ds.joinpath("dataset.json").write_text('{"a": 1}'), ["stats", str(w.ds)]), 2, "dataset.json: no key 'config'"),
+    ("stats-sample-deleted", lambda w: then(shutil.rmtree(w.ds / "samples" / "000001"), ["stats", str(w.ds)]), 2, "000001"),
+    ("stats-out-user-folder", lambda w: ["stats", str(w.ds), "--out", str(w.user_folder)], 2, "not empty"),
+    ("stats-out-inside-dataset", lambda w: ["stats", str(w.ds), "--out", str(w.ds / "stats")], 2, "lies inside the input DATASET"),
     # ---- sweep: the source is checked before anything is written or linked
     ("sweep-gt-disp-truncated", lambda w: then(truncated(w.sample / "disp1.pfm"), ["sweep", str(w.ds), "--set", "sensor.crosstalk=0,0.1", "--out", str(w.out), "--no-progress"]), 2, "disp1.pfm"),
     ("sweep-gt-disp-nan", lambda w: then(nan_disparity(w.sample / "disp1.pfm"), ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.out), "--no-progress"]), 2, "NaN"),
@@ -287,6 +334,12 @@ CASES: list[Case] = [
     ("sweep-value-nan", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=.nan", "--out", str(w.out), "--no-progress"], 2, "crosstalk"),
     ("sweep-out-through-file", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.blocker / "sw"), "--no-progress"], 1, "blocker"),
     ("sweep-out-is-file", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.blocker), "--no-progress"], 2, "blocker"),
+    ("sweep-value-inf", lambda w: ["sweep", str(w.ds), "--set", "projector.gain=.inf", "--out", str(w.out), "--no-progress"], 2, "projector.gain"),
+    ("sweep-grid-value-inf", lambda w: ["sweep", str(w.ds), "--grid", str(w.file("g.yaml", b"sensor.crosstalk: [0.0, .inf]\n")), "--out", str(w.out)], 2, "sensor.crosstalk"),
+    ("sweep-grid-too-large", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=" + ",".join(f"{i / 1000:g}" for i in range(100)), "--set", "ambient.level=" + ",".join(f"{i / 10:g}" for i in range(100)), "--out", str(w.out)], 2, "--max-variants"),
+    ("sweep-sample-deleted", lambda w: then(shutil.rmtree(w.ds / "samples" / "000001"), ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.out), "--no-progress"]), 2, "000001"),
+    ("sweep-out-inside-source", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.ds / "sw"), "--no-progress"], 2, "lies inside the input DATASET"),
+    ("sweep-out-user-folder", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.user_folder), "--no-progress"], 1, "not empty"),
     # ---- train: data, options, the run folder, the checkpoint
     ("train-dataset-is-file", lambda w: ["train", "--dataset", str(w.blocker), "--out", str(w.out), "--no-progress"], 2, "blocker"),
     ("train-split-undecodable", lambda w: then(undecodable(w.ds / "splits" / "train.txt"), ["train", "--dataset", str(w.ds), "--out", str(w.out), "--no-progress"]), 2, "train.txt: not UTF-8"),
@@ -312,43 +365,61 @@ CASES: list[Case] = [
     ("preview-path-is-file", lambda w: ["preview", str(w.blocker)], 2, "blocker"),
     ("preview-out-through-file", lambda w: ["preview", str(w.ds), "--out", str(w.blocker / "pv")], 1, "blocker"),
     ("preview-out-proc", lambda w: ["preview", str(w.ds), "--out", "/proc/synth-hostile/pv"], 1, "/proc/synth-hostile"),
+    ("preview-out-user-folder", lambda w: ["preview", str(w.ds), "--out", str(w.user_folder)], 2, "not empty"),
+    ("preview-sample-out-user-folder", lambda w: ["preview", str(w.sample), "--out", str(w.user_folder)], 2, "not empty"),
+    ("preview-out-inside-sample", lambda w: ["preview", str(w.ds), "--out", str(w.sample / "pv")], 2, "lies inside the input"),
+    ("preview-sample-deleted", lambda w: then(shutil.rmtree(w.ds / "samples" / "000001"), ["preview", str(w.ds)]), 2, "000001"),
+    # ---- outputs on the inputs, in a dataset, in the user's folders (the rest of the commands)
+    ("generate-resume-user-folder", lambda w: ["generate", "--out", str(w.user_folder), "--resume", *GEN], 2, "holds no dataset"),
+    ("generate-resume-missing", lambda w: ["generate", "--out", str(w.out), "--resume", *GEN], 2, "does not exist"),
+    ("generate-resume-other-seed", lambda w: ["generate", "--out", str(w.ds), "--resume", "--seed", "4", *GEN, "--dry-run"], 2, "seed: 4 in this run, 3 in the dataset"),
+    ("generate-out-inside-dataset", lambda w: ["generate", "--config", str(w.cfg), "--out", str(w.ds / "samples" / "x"), *GEN], 2, "lies inside the dataset"),
+    ("generate-num-beyond-disk", lambda w: ["generate", "--num", "1000000000", "--set", "rig.resolution_scale=0.2", "--out", str(w.out), "--dry-run"], 2, "the disk has"),
+    ("generate-variant-garbage", lambda w: (os.environ.__setitem__("SYNTH_VARIANT", "garbage"), ["generate", "--config", str(w.cfg), "--out", str(w.out), *GEN, "--dry-run"])[1], 2, "SYNTH_VARIANT='garbage'"),
+    ("render-variant-garbage", lambda w: (os.environ.__setitem__("SYNTH_VARIANT", "garbage"), ["render", str(w.scene), "--config", str(w.cfg), "--out", str(w.out)])[1], 2, "SYNTH_VARIANT='garbage'"),
+    ("render-out-inside-dataset", lambda w: ["render", str(w.scene), "--config", str(w.cfg), "--out", str(w.ds / "samples" / "000009")], 2, "lies inside the dataset"),
+    ("pattern-out-dataset", lambda w: ["pattern", "--config", str(w.cfg), "--out", str(w.ds)], 2, "is the dataset"),
+    ("pattern-out-user-folder", lambda w: ["pattern", "--config", str(w.cfg), "--out", str(w.user_folder)], 2, "not empty"),
+    ("pattern-out-contains-config", lambda w: ["pattern", "--config", str(w.cfg), "--out", str(w.root)], 2, "contains the input --config"),
+    ("ppn-out-sample", lambda w: ["ppn", str(w.sample / "im0.png"), str(w.sample / "im1.png"), "--out", str(w.sample)], 2, "contains the input LEFT"),
+    ("ppn-out-user-folder", lambda w: ["ppn", str(w.sample / "im0.png"), str(w.sample / "im1.png"), "--out", str(w.user_folder)], 2, "not empty"),
+    ("train-out-user-folder", lambda w: ["train", "--dataset", str(w.ds), "--out", str(w.user_folder), "--steps", "1", "--no-progress"], 2, "holds no training run"),
+    ("train-out-inside-dataset", lambda w: ["train", "--dataset", str(w.ds), "--out", str(w.ds / "run"), "--steps", "1", "--no-progress"], 2, "lies inside the input --dataset"),
 ]
 
-if not IS_ROOT:  # permissions hold only for other users; the cases above also fail for root
-    def _read_only(w: Workspace) -> Path:
-        d = w.root / "ro"
-        d.mkdir()
-        d.chmod(0o555)
-        return d
-
-    CASES += [
-        ("generate-out-read-only", lambda w: ["generate", "--config", str(w.cfg), "--out", str(_read_only(w) / "ds"), *GEN], 1, "Permission denied"),
-        ("export-out-read-only", lambda w: ["export", str(w.ds), "--out", str(_read_only(w) / "sf")], 1, "Permission denied"),
-        ("preview-out-read-only", lambda w: ["preview", str(w.ds), "--out", str(_read_only(w) / "pv")], 1, "Permission denied"),
-        ("stats-out-read-only", lambda w: ["stats", str(w.ds), "--out", str(_read_only(w) / "st")], 1, "Permission denied"),
-        ("train-out-read-only", lambda w: ["train", "--dataset", str(w.ds), "--out", str(_read_only(w) / "r"), "--steps", "1", "--no-progress"], 1, "Permission denied"),
-    ]
+# Outputs in a folder that refuses writes. The suite runs as root (CI does), for whom chmod blocks
+# nothing: tests/faults.py makes the folder refuse with `chattr +i` where this machine allows it,
+# else by raising EPERM in this process at the write, as the kernel does; these run either way.
+READ_ONLY_CASES: list[Case] = [
+    ("generate-out-read-only", lambda w: ["generate", "--config", str(w.cfg), "--out", str(w.read_only / "ds"), *GEN], 1, "permissions"),
+    ("render-out-read-only", lambda w: ["render", str(w.scene), "--config", str(w.cfg), "--out", str(w.read_only / "s")], 1, "permissions"),
+    ("pattern-out-read-only", lambda w: ["pattern", "--config", str(w.cfg), "--out", str(w.read_only / "p")], 1, "permissions"),
+    ("ppn-out-read-only", lambda w: ["ppn", str(w.sample / "im0.png"), str(w.sample / "im1.png"), "--out", str(w.read_only / "o")], 1, "permissions"),
+    ("graycode-out-read-only", lambda w: ["graycode", str(w.scene), "--config", str(w.cfg), "--out", str(w.read_only / "g")], 1, "permissions"),
+    ("sweep-out-read-only", lambda w: ["sweep", str(w.ds), "--set", "sensor.crosstalk=0.1", "--out", str(w.read_only / "sw"), "--no-progress"], 1, "permissions"),
+    ("export-out-read-only", lambda w: ["export", str(w.ds), "--out", str(w.read_only / "sf")], 1, "permissions"),
+    ("preview-out-read-only", lambda w: ["preview", str(w.ds), "--out", str(w.read_only / "pv")], 1, "permissions"),
+    ("stats-out-read-only", lambda w: ["stats", str(w.ds), "--out", str(w.read_only / "st")], 1, "permissions"),
+    ("eval-json-read-only", lambda w: ["eval", str(w.ds), "--method", "sgbm", "--split", "train", "--json", str(w.read_only / "r.json")], 1, "permissions"),
+    ("pointcloud-out-read-only", lambda w: ["pointcloud", str(w.sample), "--out", str(w.read_only / "x.ply")], 1, "permissions"),
+    ("train-out-read-only", lambda w: ["train", "--dataset", str(w.ds), "--out", str(w.read_only / "r"), "--steps", "1", "--no-progress"], 1, "permissions"),
+]
 
 
 def tree(root: Path) -> set[str]:
     return {str(p.relative_to(root)) for p in root.rglob("*")}
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_hostile_input_fails_cleanly(case: Case, world, tmp_path, capfd) -> None:
+def run_case(case: Case, w: Workspace, capfd, fault=None) -> None:
+    """Run one case in the workspace and check the one-line error, its exit code and that the
+    workspace holds exactly what it held before (``fault``: a context active during the run)."""
     name, make_argv, want_rc, needle = case
-    w = Workspace(tmp_path / "w", world)
-    w.root.mkdir()
     argv = make_argv(w)
     assert argv, name
     before = tree(w.root)
     capfd.readouterr()
-    try:
+    with fault if fault is not None else contextlib.nullcontext():
         rc = main(argv)
-    finally:
-        for p in w.root.rglob("*"):  # let pytest clean up read-only folders
-            if p.is_dir() and not p.is_symlink():
-                p.chmod(0o755)
     out, err = capfd.readouterr()
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert "Traceback" not in out + err, err
@@ -361,6 +432,32 @@ def test_hostile_input_fails_cleanly(case: Case, world, tmp_path, capfd) -> None
     assert after == before, f"{name}: left behind {sorted(after - before)}, removed {sorted(before - after)}"
 
 
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_hostile_input_fails_cleanly(case: Case, world, tmp_path, capfd, monkeypatch) -> None:
+    monkeypatch.delenv("SYNTH_VARIANT", raising=False)  # a case that sets it is undone afterwards
+    w = Workspace(tmp_path / "w", world)
+    w.root.mkdir()
+    try:
+        run_case(case, w, capfd)
+    finally:
+        os.environ.pop("SYNTH_VARIANT", None)
+
+
+@pytest.mark.parametrize("case", READ_ONLY_CASES, ids=[c[0] for c in READ_ONLY_CASES])
+def test_unwritable_output_fails_cleanly(case: Case, world, tmp_path, capfd) -> None:
+    """As root too: the folder refuses writes by `chattr +i` or by EPERM injected at the write
+    (tests/faults.py); either way the command fails in one line naming the output, exit 1, and
+    leaves nothing behind."""
+    from faults import ReadOnlyFolder
+
+    w = Workspace(tmp_path / "w", world)
+    w.root.mkdir()
+    w.read_only.mkdir()
+    fault = ReadOnlyFolder(w.read_only)
+    print(f"read-only folder by {fault.technique}")
+    run_case(case, w, capfd, fault)
+
+
 def test_the_table_covers_every_command_and_class() -> None:
     """Every subcommand (but ``study``, which is built from generate/sweep/train and takes
     minutes) appears, and every class of hostile input appears in the table."""
@@ -368,8 +465,10 @@ def test_the_table_covers_every_command_and_class() -> None:
 
     used = {c[0].split("-")[0] for c in CASES}
     assert set(command_names()) - used == {"study"}
+    ro = {c[0].split("-")[0] for c in READ_ONLY_CASES}
+    assert set(command_names()) - ro == {"study", "check"}, "every command that writes, into a read-only folder"
     ids = " ".join(c[0] for c in CASES)
     for cls in ("undecodable", "folder", "is-file", "through-file", "proc", "empty", "truncated", "nan", "huge",
                 "meta", "dataset-json", "checkpoint", "depth", "calib", "split", "pass", "ppn", "mask", "image", "scene",
-                "grid", "normal"):
+                "grid", "normal", "user-folder", "inside", "contains", "is-input", "deleted", "inf"):
         assert cls in ids, cls

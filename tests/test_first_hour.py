@@ -206,14 +206,17 @@ def test_a_failed_export_leaves_nothing(tiny_world, tmp_path, monkeypatch, capsy
 def test_export_scale_takes_the_nearest_source_disparity_times_the_width_ratio(tmp_path) -> None:
     from synth.io import read_pfm, read_png, write_pfm, write_png_u8
 
+    # 40x36 px (a view must keep 16 px a side after --scale and --crop, so no longer 8x6), and the
+    # meta.json every sample has (export refuses a sample without one)
     root = tmp_path / "ds"
     (root / "splits").mkdir(parents=True)
     s = root / "samples" / "000000"
     s.mkdir(parents=True)
-    ramp = np.tile(np.arange(8, dtype=np.float32) + 100.0, (6, 1))  # d(x) = 100 + x px
+    (s / "meta.json").write_text(json.dumps({"rig": {"width_px": 40, "height_px": 36}}))
+    ramp = np.tile(np.arange(40, dtype=np.float32) + 100.0, (36, 1))  # d(x) = 100 + x px
     ramp[1, 1] = np.inf
     for v in (0, 1):
-        write_png_u8(s / f"im{v}.png", np.full((6, 8, 3), 77, np.uint8))
+        write_png_u8(s / f"im{v}.png", np.full((36, 40, 3), 77, np.uint8))
         write_pfm(s / f"disp{v}.pfm", ramp)
     (root / "splits" / "train.txt").write_text("samples/000000/im0.png samples/000000/im1.png samples/000000/disp0.pfm\n")
     for name in ("val", "test"):
@@ -223,15 +226,16 @@ def test_export_scale_takes_the_nearest_source_disparity_times_the_width_ratio(t
     base = out / "FlyingThings3D"
     d = read_pfm(base / "disparity/TRAIN/A/000000/left/0000.pfm")
     im = read_png(base / "frames_finalpass/TRAIN/A/000000/left/0000.png")
-    assert d.shape == (3, 4) and im.shape == (3, 4, 3) and np.all(im == 77)
+    assert d.shape == (18, 20) and im.shape == (18, 20, 3) and np.all(im == 77)
     # the centre of output pixel x' lies at source x = 2x' + 1 -> source column 2x' + 1 (no
     # blending across pixels), times the width ratio 0.5; the +inf at source (1, 1) stays
-    want = (101.0 + 2 * np.arange(4)) * 0.5
+    want = (101.0 + 2 * np.arange(20)) * 0.5
     assert np.isinf(d[0, 0]) and np.array_equal(d[0, 1:], want[1:].astype(np.float32))
-    assert np.array_equal(d[1:], np.tile(want, (2, 1)).astype(np.float32))
-    assert main(["export", str(root), "--out", str(out), "--scale", "0.5", "--crop", "2", "2"]) == 0
+    assert np.array_equal(d[1:], np.tile(want, (17, 1)).astype(np.float32))
+    assert main(["export", str(root), "--out", str(out), "--scale", "0.5", "--crop", "16", "16"]) == 0
     d = read_pfm(base / "disparity/TRAIN/A/000000/left/0000.pfm")
-    assert np.array_equal(d, np.tile(want[1:3], (2, 1)).astype(np.float32))  # centred; a crop keeps values
+    # centred: rows 1..16, columns 2..17 of the scaled view; a crop keeps the values
+    assert np.array_equal(d, np.tile(want[2:18], (16, 1)).astype(np.float32))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -11,7 +11,6 @@ plane ``scenes/plane_1m.yaml``. The default scales are the test size (96x60) and
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -76,7 +75,9 @@ def main(argv: list[str] | None = None) -> int:
             res = bench_graycode(d, scales)
     else:
         res = bench_graycode(args.out, scales)
-    print(json.dumps(res, indent=2))
+    from synth.io.text import json_text
+
+    print(json_text(res), end="")
     return 0
 
 

@@ -167,7 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args(argv)
     res = preset_noise(args.config, args.scenes, tuple(args.overrides), not args.no_reference)
-    text = json.dumps(res, indent=1)
+    from synth.io.text import json_text
+
+    text = json_text(res, indent=1)
     if args.json is not None:
         args.json.write_text(text + "\n")
     print(text)

@@ -429,8 +429,9 @@ def main(argv: list[str] | None = None) -> int:
     def write() -> str:
         # after every section: a later section that fails or is interrupted keeps the earlier figures
         clean = [{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()} for r in rows]
-        (args.out / "bench.json").write_text(json.dumps({"machine": info, "rows": clean, "failed_sections": failed},
-                                                        indent=2) + "\n")
+        from synth.io.text import json_text
+
+        (args.out / "bench.json").write_text(json_text({"machine": info, "rows": clean, "failed_sections": failed}))
         md = to_markdown(clean, info)
         (args.out / "bench.md").write_text(md)
         return md

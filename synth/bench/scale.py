@@ -122,4 +122,6 @@ if __name__ == "__main__":  # pragma: no cover - manual use
     import tempfile
 
     with tempfile.TemporaryDirectory() as t:
-        print(json.dumps({"floor": ray_throughput_floor(), "scaling": bench_scaling(t)}, indent=2))
+        from synth.io.text import json_text
+
+        print(json_text({"floor": ray_throughput_floor(), "scaling": bench_scaling(t)}), end="")

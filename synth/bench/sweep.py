@@ -25,7 +25,6 @@ reported apart from the steady state.
 
 from __future__ import annotations
 
-import json
 import shutil
 import statistics
 import time
@@ -217,5 +216,7 @@ if __name__ == "__main__":
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        json.dump(bench_sweep(Path(tmp)), sys.stdout, indent=2)
+        from synth.io.text import json_text
+
+        sys.stdout.write(json_text(bench_sweep(Path(tmp))))
         print()

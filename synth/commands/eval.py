@@ -38,12 +38,24 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+def is_eval_json(path: Path) -> bool:
+    """Whether ``path`` is a result file of an earlier ``synth eval`` (which it may replace)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and {"split", "metrics", "per_sample", "num_samples"} <= set(data)
+
+
 def run(args: argparse.Namespace) -> int:
     import math
 
     from synth.errors import ConfigError
     from synth.io import read_pfm, write_pfm
     from synth.io.atomic import atomic_output_dir, atomic_output_files
+    from synth.io.files import write_text
+    from synth.io.outputs import check_file_output, check_output_place, is_output_of
+    from synth.io.text import json_text
     from synth.train.evaluate import (
         evaluate_split,
         format_table,
@@ -57,21 +69,27 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"DATASET {args.dataset}: not a folder")
     if args.json is not None and args.json.is_dir():
         raise ConfigError(f"--json {args.json}: is a folder, expected a file name")
+    if args.pred is not None and not args.pred.is_dir():
+        raise ConfigError(f"--pred {args.pred}: not a folder")
+    out = args.json if (args.json is not None or args.pred is None) else args.pred / f"eval_{args.split}.json"
+    if out is not None:  # checked before anything is scored: never over a dataset's or the user's files
+        check_output_place(out, [("DATASET", args.dataset)], "--json")
+        check_file_output(out, "--json", is_eval_json, "eval")
+    if args.save_pred is not None:
+        check_output_place(args.save_pred, [("DATASET", args.dataset), ("--pred", args.pred)], "--save-pred")
     if args.pred is not None:
-        if not args.pred.is_dir():
-            raise ConfigError(f"--pred {args.pred}: not a folder")
         predict = lambda folder: read_pfm(prediction_path(args.pred, folder))
-        out = args.json or args.pred / f"eval_{args.split}.json"
         method = {"pred": str(args.pred)}
         result = {**method, **evaluate_split(args.dataset, args.split, predict, max_disp=args.max_disp)}
     else:
         base = sgbm_predictor(args.input, fill=not args.no_fill)
-        out = args.json
         method = {"method": "sgbm", "input": args.input, "fill": not args.no_fill}
         if args.save_pred is None:
             result = {**method, **evaluate_split(args.dataset, args.split, base, max_disp=args.max_disp)}
         else:  # the predictions appear together, when the whole split is scored
-            with atomic_output_dir(args.save_pred, "--save-pred", merge=True) as tmp:
+            # the predictions appear together; an earlier --save-pred folder of synth eval is merged into
+            with atomic_output_dir(args.save_pred, "--save-pred", command="eval --save-pred",
+                                   merge=is_output_of(args.save_pred, "eval --save-pred")) as tmp:
                 def predict(folder: Path):
                     d = base(folder)
                     write_pfm(tmp / f"{folder.name}.pfm", d)
@@ -83,6 +101,6 @@ def run(args: argparse.Namespace) -> int:
         print("(not saved: pass --json PATH to keep the result)")
         return 0
     with atomic_output_files("--json") as files:
-        files.path(out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+        write_text(files.path(out), json_text(result))
     print(f"wrote {out}")
     return 0

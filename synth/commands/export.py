@@ -16,7 +16,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
             "{left,right}/0000.{png,pfm} as relative symlinks (or copies). TRAIN = the train split, "
             "TEST = val + test. IGEV's root is DIR/FlyingThings3D, RAFT-Stereo's root is DIR. "
             "See synth.train.export for the exact globs. Every source file is checked first and the tree "
-            "appears whole or not at all; an earlier export of the same dataset is replaced."
+            "appears whole or not at all; an earlier export of the same dataset is replaced. --out must not be "
+            "DATASET, inside it or above it, and a folder that holds no earlier export is never replaced."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -28,12 +29,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--copy", action="store_true", help="copy files instead of relative symlinks")
     p.add_argument("--scale", metavar="S", type=float, default=1.0,
                    help="resize by S in (0, 1]: images area-averaged, disparity x the width ratio (exact: disparity "
-                        "scales with the width), e.g. to bring the data's disparity under a network's 192 px")
+                        "scales with the width), e.g. to bring the data's disparity under a network's 192 px; a view "
+                        "must keep at least 16 px a side")
     p.add_argument("--crop", metavar=("H", "W"), type=int, nargs=2, default=None,
                    help="centred crop in pixels after --scale (disparity is unchanged by a crop)")
     p.add_argument("--force", action="store_true",
-                   help="replace a non-empty --out that is not an export of this dataset (an earlier export of the "
-                        "same dataset is always replaced)")
+                   help="replace an earlier export of another dataset in --out (an earlier export of the same "
+                        "dataset is always replaced; a folder that holds no export never is)")
     return p
 
 

@@ -26,7 +26,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("scene", type=Path, help="scene spec YAML (scenes/*.yaml or a sample's scene.yaml)")
     p.add_argument("--out", metavar="DIR", type=Path, required=True,
-                   help="output folder (new or empty; it appears when the run is done)")
+                   help="output folder (new, empty, or an earlier `synth graycode` output, replaced whole; it appears "
+                        "when the run is done)")
     p.add_argument("--config", metavar="YAML", type=Path, default=None, help="dataset config (rig, render, camera)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help="config override, e.g. rig.resolution_scale=0.05")
     p.add_argument("--gc", metavar="KEY=VALUE", action="append", default=[], dest="gc_overrides",
@@ -34,6 +35,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--sweep", metavar="KEY=V1,V2,...", action="append", default=[], dest="sweeps",
                    help="label-noise curve over albedo or a camera.sensor field (ambient_level, exposure_s, ...)")
     p.add_argument("--seed", type=int, default=None, help="render/sensor seed (default: the spec's seed)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar over the renders")
     return p
 
 
@@ -85,6 +87,10 @@ def run(args: argparse.Namespace) -> int:
     from synth.scene.spec import load_scene
     from synth.studies.graycode import parse_sweep, simulate_graycode, sweep, write_curve, write_result
 
+    from synth.io.outputs import check_output_place
+    from synth.render.backend import check_forced_variant
+
+    check_output_place(args.out, [("SCENE", args.scene), ("--config", args.config)])
     cfg = load_config(args.config, args.overrides)
     gc = gc_config(args.gc_overrides)
     sweeps = [parse_sweep(s) for s in args.sweeps]
@@ -96,9 +102,10 @@ def run(args: argparse.Namespace) -> int:
     seed = spec.seed if args.seed is None else args.seed
     # the output is a temporary folder until every render and file is done: an --out that cannot
     # be written fails before the first render, and a failed run leaves nothing behind
-    with atomic_output_dir(out, "--out") as tmp:
+    check_forced_variant()
+    with atomic_output_dir(out, "--out", command="graycode") as tmp:
         t0 = time.perf_counter()
-        result, renders = simulate_graycode(ctx, spec, gc, seed)
+        result, renders = simulate_graycode(ctx, spec, gc, seed, progress=not args.no_progress)
         write_result(tmp, result, renders, gc, {"scene": str(args.scene), "seed": seed, "dataset_config": config_to_dict(cfg)})
         m, c = result.metrics, result.cost
         print(
@@ -108,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         )
         for key, values in sweeps:
             print(f"sweep {key}: {len(values)} values" + (" (re-renders each)" if key == "albedo" else " (sensor stage only)"))
-            rows = sweep(ctx, spec, key, values, gc, seed, renders=renders)
+            rows = sweep(ctx, spec, key, values, gc, seed, renders=renders, progress=not args.no_progress)
             for r in rows:
                 print(f"  {key}={r[key]:g}: EPE {r['epe_px']:.4f} px, bad-1 {r['bad_1']:.4f}, coverage {r['coverage']:.3f}, {r['seconds']:.1f} s")
             paths = write_curve(tmp, key, rows)

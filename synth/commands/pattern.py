@@ -47,7 +47,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
             "default: the built-in defaults"
         ),
     )
-    p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output folder")
+    p.add_argument("--out", metavar="DIR", type=Path, required=True,
+                   help="output folder: new, empty, or an earlier `synth pattern` output (replaced whole)")
     p.add_argument(
         "--window",
         metavar="PX",
@@ -117,9 +118,12 @@ def _histogram_chart(q: PatternQuality, width: int = 40) -> list[str]:
 
 def format_report(q: PatternQuality, cfg: PatternConfig) -> str:
     """A readable text report of :func:`synth.rig.pattern.pattern_quality`'s figures."""
-    ratio_txt = "inf (a bin is empty)" if math.isinf(q.hist_max_min_ratio) else (
-        f"{q.hist_max_min_ratio:.3f}"
-    )
+    if q.level_max_min_ratio is not None:  # a few discrete levels: flatness over the levels, not the bins
+        flat = (f"  flatness over the {q.n_phase_levels} phase levels: max/min count = {q.level_max_min_ratio:.3f}, "
+                f"KL to equal counts = {q.level_kl_bits:.4f} bits")
+    else:
+        ratio_txt = "inf (a bin is empty)" if math.isinf(q.hist_max_min_ratio) else f"{q.hist_max_min_ratio:.3f}"
+        flat = f"  flatness: max/min bin = {ratio_txt}, KL to uniform = {q.hist_kl_bits:.4f} bits"
     lines = [
         f"pattern {cfg.width_px}x{cfg.height_px} px, cell {cfg.cell_px} px, "
         f"scramble {cfg.scramble!r}, period {cfg.period_cells:g} cells, seed {cfg.seed}",
@@ -127,7 +131,7 @@ def format_report(q: PatternQuality, cfg: PatternConfig) -> str:
         f"phase histogram ({q.hist_counts.size} bins over (-180, 180] deg; "
         f"{q.n_phase_levels} distinct phase levels):",
         *_histogram_chart(q),
-        f"  flatness: max/min bin = {ratio_txt}, KL to uniform = {q.hist_kl_bits:.4f} bits",
+        flat,
         "",
         f"row uniqueness: {q.n_windows} windows of {q.window_px}x{q.window_px} px, "
         f"shifts {q.min_disp_px}..{q.max_disp_px} px (|s| <= {cfg.cell_px} px is the true peak)",
@@ -143,8 +147,10 @@ def format_report(q: PatternQuality, cfg: PatternConfig) -> str:
 def run(args: argparse.Namespace) -> int:
     """Write the pattern into ``args.out`` and print its quality report."""
     from synth.io.atomic import atomic_output_dir
+    from synth.io.outputs import check_output_place
 
     cfg, response = load_pattern_config(args.config)
+    check_output_place(args.out, [("--config", args.config)])
     pattern = make_pattern(cfg, response)
     quality = pattern_quality(
         pattern,
@@ -152,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         min_disp_px=args.min_disp,
         max_disp_px=args.max_disp,
     )
-    with atomic_output_dir(args.out, "--out", merge=True) as tmp:
+    with atomic_output_dir(args.out, "--out", command="pattern") as tmp:  # replaces only an earlier pattern output
         names = save_pattern(pattern, tmp)
     print(format_report(quality, cfg))
     print("")

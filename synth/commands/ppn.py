@@ -40,29 +40,31 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "ppn",
         help="phase pre-normalization of a stereo pair (synthetic or real captures)",
         description=(
-            "Decode the wrapped phase and modulation of an RGB phase speckle stereo pair "
-            "(paper eq. 4) and write ppn0/ppn1 as 8-bit PNG (network input), float EXR "
-            "(phase, modulation) and a JSON sidecar."
+            f"Decode the wrapped phase and modulation of an RGB phase speckle stereo pair (decoder "
+            f"{d.decoder!r} by default, the three-step arctangent; --decoder paper: the paper's eq. 4) and write "
+            "ppn0/ppn1 as 8-bit PNG (network input), float EXR (phase, modulation) and a JSON sidecar. For the "
+            "im0.png/im1.png of a synth sample (a meta.json beside them), every option left out is taken from "
+            "that sample (its ISP tone curve, its PPN decoder, encoding and thresholds), so the output "
+            "reproduces the sample's own ppn0/ppn1.png up to the 8-bit rounding of the images; for other "
+            f"images the defaults are those of a linear camera (inverse tone {d.inverse_tone!r})."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("left", metavar="LEFT", type=Path, help="left image (8/16-bit RGB)")
     p.add_argument("right", metavar="RIGHT", type=Path, help="right image (8/16-bit RGB)")
-    p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output folder")
-    p.add_argument(
-        "--decoder",
-        default=d.decoder,
-        help=f"phase decoder, one of {sorted(PHASE_DECODERS)}",
-    )
-    p.add_argument(
-        "--encoding", default=d.encoding, help=f"8-bit encoding, one of {sorted(ENCODINGS)}"
-    )
+    p.add_argument("--out", metavar="DIR", type=Path, required=True,
+                   help="output folder: new, empty, or an earlier `synth ppn` output (replaced whole)")
+    p.add_argument("--decoder", default=None,
+                   help=f"phase decoder, one of {sorted(PHASE_DECODERS)} (default: the sample's, else {d.decoder})")
+    p.add_argument("--encoding", default=None,
+                   help=f"8-bit encoding, one of {sorted(ENCODINGS)} (default: the sample's, else {d.encoding})")
     p.add_argument(
         "--min-modulation",
         metavar="X",
         type=float,
-        default=d.min_modulation,
-        help="mask pixels whose modulation is below X (linear units, 1.0 = full scale)",
+        default=None,
+        help=f"mask pixels whose modulation is below X (linear units, 1.0 = full scale; default: the sample's, "
+             f"else {d.min_modulation:g})",
     )
     p.add_argument(
         "--relative",
@@ -72,18 +74,43 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--inverse-tone",
         choices=("srgb", "gamma", "linear"),
-        default="srgb",
-        help="tone curve of the input images to undo before decoding ('linear': none)",
+        default=None,
+        help=f"tone curve of the input images to undo before decoding ('linear': none; default: the sample's ISP "
+             f"tone, else {d.inverse_tone})",
     )
-    p.add_argument("--gamma", type=float, default=d.gamma, help="exponent for --inverse-tone gamma")
+    p.add_argument("--gamma", type=float, default=None,
+                   help=f"exponent for --inverse-tone gamma (default: the sample's, else {d.gamma:g})")
     p.add_argument(
         "--modulation-full-scale",
         metavar="M",
         type=float,
-        default=d.modulation_full_scale,
-        help="modulation mapped to 255 in the encoding",
+        default=None,
+        help=f"modulation mapped to 255 in the encoding (default: the sample's, else {d.modulation_full_scale:g})",
     )
     return p
+
+
+def sample_settings(left: Path) -> tuple[dict[str, Any], Path | None]:
+    """The PPN settings of the synth sample LEFT belongs to (its folder's meta.json: the left
+    camera's PPN config, and the inverse of its ISP tone curve), or ({}, None) for any other
+    image. The ISP maps linear x to ``tone(exposure_scale * x)``, so the modulation threshold and
+    full scale are multiplied by ``exposure_scale`` to keep the sample's mask and encoding."""
+    meta_path = left.parent / "meta.json"
+    if left.name not in ("im0.png", "im1.png") or not meta_path.is_file():
+        return {}, None
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        cam = meta["cameras"][0]
+        ppn_cfg = dict(cam["ppn"]["config"])
+        isp = cam["isp"]["config"]
+        scale = float(isp.get("exposure_scale", 1.0))
+        ppn_cfg.update(inverse_tone=isp["tone"], gamma=float(isp.get("gamma", 2.2)))
+        ppn_cfg["min_modulation"] = float(ppn_cfg["min_modulation"]) * (
+            scale if ppn_cfg.get("modulation_threshold") == "absolute" else 1.0)
+        ppn_cfg["modulation_full_scale"] = float(ppn_cfg["modulation_full_scale"]) * scale
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError):
+        return {}, None  # not a synth sample's meta.json: the plain defaults
+    return ppn_cfg, meta_path
 
 
 def _read_rgb(path: Path) -> np.ndarray:
@@ -124,20 +151,24 @@ def run(args: argparse.Namespace) -> int:
     """Run ``synth ppn``; 0 on success, 2 on bad arguments or unreadable input."""
     from synth.config_base import validation_error_to_config_error
     from synth.io.atomic import atomic_output_dir
+    from synth.io.outputs import check_output_place
+    from synth.io.text import write_json
 
+    given = {k: v for k, v in (("decoder", args.decoder), ("encoding", args.encoding),
+                                ("min_modulation", args.min_modulation), ("inverse_tone", args.inverse_tone),
+                                ("gamma", args.gamma), ("modulation_full_scale", args.modulation_full_scale)) if v is not None}
+    if args.relative:
+        given["modulation_threshold"] = "relative"
+    base, meta_path = sample_settings(Path(args.left))
     try:
-        cfg = PpnConfig(
-            decoder=args.decoder,
-            encoding=args.encoding,
-            min_modulation=args.min_modulation,
-            modulation_threshold="relative" if args.relative else "absolute",
-            inverse_tone=args.inverse_tone,
-            gamma=args.gamma,
-            modulation_full_scale=args.modulation_full_scale,
-        )
+        cfg = PpnConfig(**{**base, **given})
     except ValidationError as err:
         raise validation_error_to_config_error(err, PpnConfig, "ppn") from None
+    if meta_path is not None:
+        taken = sorted(set(base) - set(given) - {"modulation_threshold"})
+        print(f"settings from {meta_path}: " + ", ".join(f"{k}={getattr(cfg, k)!r}" for k in taken))
     images = [_read_rgb(Path(args.left)), _read_rgb(Path(args.right))]
+    check_output_place(args.out, [("LEFT", args.left), ("RIGHT", args.right)])
     if images[0].shape != images[1].shape:
         raise ConfigError(f"LEFT and RIGHT differ in size: {images[0].shape} vs {images[1].shape}")
     sidecar: dict[str, Any] = {
@@ -147,12 +178,12 @@ def run(args: argparse.Namespace) -> int:
         "inputs": [os.fspath(args.left), os.fspath(args.right)],
         "views": [],
     }
-    with atomic_output_dir(Path(args.out), "--out", merge=True) as out:
+    with atomic_output_dir(Path(args.out), "--out", command="ppn") as out:  # replaces only an earlier ppn output
         for i, img in enumerate(images):
             res = ppn(img, cfg)
             _write_png(out / f"ppn{i}.png", ppn_to_u8(res, cfg.encoding, cfg.modulation_full_scale))
             _write_exr(out / f"ppn{i}.exr", res)
             sidecar["views"].append({"index": i, "dtype": str(img.dtype), **res.info()})
-        (out / "ppn.json").write_text(json.dumps(sidecar, indent=2) + "\n", encoding="utf-8")
+        write_json(out / "ppn.json", sidecar)
     print(f"wrote ppn0/ppn1 (.png, .exr) and ppn.json to {args.out}")
     return 0

@@ -17,7 +17,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
             "a line with the disparity range, the GT check, the exposure and the ambient/projector ratio. "
             "For a dataset (a sweep variant is one) also index.html: thumbnails and those figures per "
             "sample, relative links only, opens from disk in any browser. A sweep folder gets a gallery per "
-            "variant. The output folder appears when complete; an earlier preview there is replaced."
+            "variant; an interrupted sweep is shown with what it holds and says what is missing. The output folder "
+            "appears when complete; an earlier preview there is replaced, nothing else is: --out must be new, "
+            "empty or an earlier preview, and outside the dataset unless it is the dataset's preview folder."
         ),
         epilog="example: synth preview out/demo && xdg-open out/demo/preview/index.html",
     )
@@ -31,7 +33,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from synth.dataset.preview import write_preview
 
-    kind, out, n = write_preview(args.path, args.out)
+    import sys
+
+    kind, out, n, incomplete = write_preview(args.path, args.out)
     where = out / "index.html" if kind != "sample" else out / f"{args.path.name}.png"
     print(f"wrote {n} contact sheet(s) of {kind} {args.path} into {out}; open {where}")
+    if incomplete:
+        print(f"synth preview: warning: {args.path}: {incomplete}", file=sys.stderr)
     return 0

@@ -37,11 +37,16 @@ def run(args: argparse.Namespace) -> int:
     from synth.render.ground_truth import require_passed
     from synth.scene.spec import load_scene
 
+    from synth.io.outputs import check_output_place
+    from synth.render.backend import check_forced_variant
+
     cfg = load_config(args.config, args.overrides)
     spec = load_scene(args.scene)
     out: Path = args.out
     if out.exists() or out.is_symlink():
         raise ConfigError(f"--out {out} already exists; choose a new folder")
+    check_output_place(out, [("SCENE", args.scene), ("--config", args.config)])
+    check_forced_variant()
     ctx = GenerationContext.build(cfg)
     seed = spec.seed if args.seed is None else args.seed
     # the temporary folder is made before rendering: an --out that cannot be written fails now

@@ -122,6 +122,19 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--dataset DIR is required (unless --resume continues a run with its own config)")
         cfg = TrainConfig(dataset=datasets, **given)
     res = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
-    val = "" if not res.val else f"; val {cfg.val_split}: EPE {res.val['epe']:.3f} px, D1 {res.val['d1']:.2f} %"
-    print(f"done: {res.steps} steps in {res.seconds:.1f} s, last loss {res.final_loss:.4f}{val}; wrote {res.checkpoint}")
+    print(summary_line(res, cfg.val_split))
     return 0
+
+
+def summary_line(res, val_split: str) -> str:
+    """``done: 20 steps in 3.1 s, last loss 0.5123; validation (val split): EPE 1.234 px, D1 5.67 %; ...``;
+    a figure that is not a finite number reads ``n/a``."""
+    import math
+
+    def num(x, spec: str) -> str:
+        return format(x, spec) if isinstance(x, (int, float)) and math.isfinite(x) else "n/a"
+
+    val = "" if not res.val else (f"; validation ({val_split} split): EPE {num(res.val.get('epe'), '.3f')} px, "
+                                  f"D1 {num(res.val.get('d1'), '.2f')} %")
+    return (f"done: {res.steps} steps in {res.seconds:.1f} s, last loss {num(res.final_loss, '.4f')}{val}; "
+            f"wrote {res.checkpoint}")

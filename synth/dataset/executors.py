@@ -45,6 +45,7 @@ Test-only hook: ``SYNTH_TEST_FAIL_SAMPLES=1,5`` makes samples 1 and 5 raise
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import os
@@ -505,14 +506,20 @@ def error_file(out_dir: Path, index: int) -> Path:
     return out_dir / ERRORS_DIR / f"{index:06d}.txt"
 
 
-def write_error_file(out_dir: Path, outcome: SampleOutcome, seed: int) -> Path:
+def write_error_file(out_dir: Path, outcome: SampleOutcome, seed: int) -> Path | None:
+    """Write the failed sample's traceback to ``errors/NNNNNN.txt``; None when the storage
+    refuses it too (a full disk: the failure is reported on stderr all the same)."""
+    from synth.io.files import write_text
+
     path = error_file(out_dir, outcome.index)
-    path.parent.mkdir(exist_ok=True)
-    path.write_text(
-        f"sample {outcome.index:06d} (seed {seed}) failed after {outcome.attempts} attempt(s)\n"
-        f"{outcome.error}\n\n{outcome.traceback or ''}",
-        encoding="utf-8",
-    )
+    try:
+        path.parent.mkdir(exist_ok=True)
+        write_text(path, f"sample {outcome.index:06d} (seed {seed}) failed after {outcome.attempts} attempt(s)\n"
+                         f"{outcome.error}\n\n{outcome.traceback or ''}")
+    except OSError:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        return None
     return path
 
 

@@ -147,12 +147,18 @@ def generate_dataset(
             report = run_generation(ctx, out_dir, todo, sample_fn=generate_sample, executor=executor, options=options,
                                     progress=progress, total=num, initial=n_done, count=num - n_done)
             del done
-            manifest = rebuild_manifest(out_dir, ctx.cfg)
+            try:
+                manifest = rebuild_manifest(out_dir, ctx.cfg)
+            except OSError:
+                if report.fatal is None:
+                    raise
+                manifest = None  # the storage that stopped the run refuses this too; --resume rebuilds it
+            kept = len(existing_samples(out_dir)) if manifest is None else int(manifest["num_samples"])
     except OSError as exc:
         raise DatasetError(os_error_message(exc, stage, out_dir)) from exc
     if report.fatal is not None:
         raise SampleWriteError(f"{report.fatal.error.split(': ', 1)[-1]} (run stopped; "
-                               f"{manifest['num_samples']} complete samples kept)", fatal=True)
+                               f"{kept} complete samples kept)", fatal=True)
     return GenerationSummary(
         out_dir=out_dir, num_requested=num, num_samples=int(manifest["num_samples"]),
         rendered_now=report.rendered, elapsed_s=report.elapsed_s, splits=dict(manifest["splits"]),

@@ -27,7 +27,6 @@ the variants with their parameters.
 from __future__ import annotations
 
 import html
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +36,7 @@ import cv2
 import numpy as np
 
 from synth.errors import ConfigError, InputFileError
+from synth.io.text import write_json
 
 #: Tile width of a sheet: views are scaled to this width (nearest for enlarging tiny renders).
 TILE_WIDTH_PX = 360
@@ -193,8 +193,8 @@ def disparity_to_rgb(disp_px: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return rgb
 
 
-def _bar(width: int, colormap: int, labels: Sequence[tuple[float, str]]) -> np.ndarray:
-    """A horizontal colour bar (``labels``: (position 0..1, text)) of LEGEND_HEIGHT_PX."""
+def colour_bar(width: int, colormap: int, labels: Sequence[tuple[float, str]]) -> np.ndarray:
+    """A horizontal colour bar (``labels``: (position 0..1, text)) of LEGEND_HEIGHT_PX, uint8 RGB."""
     img = np.full((LEGEND_HEIGHT_PX, width, 3), 255, np.uint8)
     x0, x1 = 8, width - 8
     ramp = np.linspace(0, 255, x1 - x0).astype(np.uint8)[None, :]
@@ -208,7 +208,8 @@ def _bar(width: int, colormap: int, labels: Sequence[tuple[float, str]]) -> np.n
     return img
 
 
-def _nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
+def nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
+    """Round tick values (1, 2, 5 x 10^k steps) within [lo, hi], about ``n`` of them."""
     if not hi > lo:
         return [lo]
     raw = (hi - lo) / max(1, n - 1)
@@ -252,13 +253,13 @@ def contact_sheet(folder: str | Path, summary: dict[str, Any] | None = None) -> 
         valid = None if thr is None or "modulation" not in ch else ch["modulation"] >= thr
         ticks = [(0.0, "-pi"), (0.25, "-pi/2"), (0.5, "0"), (0.75, "pi/2"), (1.0, "pi")]
         tiles.append(("PPN phase (cyclic; grey = masked)", phase_to_rgb(ch["phase"], valid),
-                      _bar(size[1], cv2.COLORMAP_TWILIGHT, ticks)))
+                      colour_bar(size[1], cv2.COLORMAP_TWILIGHT, ticks)))
     else:
         tiles.append(("PPN phase: no ppn0.exr", np.full((h, w, 3), 200, np.uint8), None))
     finite = disp[np.isfinite(disp)]
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    labels = [((t - lo) / (hi - lo) if hi > lo else 0.5, f"{t:g} px") for t in _nice_ticks(lo, hi)]
-    tiles.append(("disparity (black = no GT)", disparity_to_rgb(disp, lo, hi), _bar(size[1], cv2.COLORMAP_TURBO, labels)))
+    labels = [((t - lo) / (hi - lo) if hi > lo else 0.5, f"{t:g} px") for t in nice_ticks(lo, hi)]
+    tiles.append(("disparity (black = no GT)", disparity_to_rgb(disp, lo, hi), colour_bar(size[1], cv2.COLORMAP_TURBO, labels)))
     view("mask0nocc.png", "mask nocc (seen by both)")
     view("mask0lit.png", "mask lit (projector)")
 
@@ -366,12 +367,15 @@ def dataset_index_html(title: str, rows: list[dict[str, Any]], note: str = "") -
 
 
 def preview_dataset_into(root: Path, out: Path) -> dict[str, Any]:
-    """Sheets of every complete sample of ``root`` and ``index.html`` into the (new) folder ``out``."""
+    """Sheets of every complete sample of ``root`` and ``index.html`` into the (new) folder ``out``.
+    A manifest that lists samples which are missing is refused (the gallery would look whole)."""
+    from synth.dataset.verify import require_listed_samples
     from synth.dataset.writer import existing_samples
 
     samples = existing_samples(root)
     if not samples:
         raise ConfigError(f"{root}: no complete samples (samples/NNNNNN with meta.json) to preview")
+    require_listed_samples(root, "preview")
     splits = _splits(root)
     rows = []
     (out / "thumbs").mkdir()
@@ -387,14 +391,34 @@ def preview_dataset_into(root: Path, out: Path) -> dict[str, Any]:
             note = "sweep variant " + ", ".join(f"{k}={v}" for k, v in (sweep.get("parameters") or {}).items())
     (out / "index.html").write_text(dataset_index_html(f"synth dataset {root.resolve().name}", rows, note), encoding="utf-8")
     record = {"kind": "dataset", "source": str(root.resolve()), "samples": rows}
-    (out / PREVIEW_JSON).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    write_json(out / PREVIEW_JSON, record)
     return record
 
 
+def sweep_completeness(root: Path, sweep: dict[str, Any]) -> str | None:
+    """None for a finished sweep, else what is missing: ``"incomplete sweep: 3 of 4 variants,
+    10 of 12 variant samples; finish it with `synth sweep --resume`"``."""
+    from synth.dataset.writer import existing_samples
+
+    variants = sweep.get("variants") if isinstance(sweep.get("variants"), list) else []
+    samples = sweep.get("samples") if isinstance(sweep.get("samples"), list) else []
+    want = len(variants) * len(samples)
+    names = [str(_get(v, "name", default="")) for v in variants]
+    have_v = [n for n in names if n and (root / n / "dataset.json").is_file()]
+    have = sum(len(existing_samples(root / n)) for n in have_v)
+    if have >= want and len(have_v) == len(names):
+        return None
+    return (f"incomplete sweep: {len(have_v)} of {len(names)} variants, {have} of {want} variant samples present; "
+            f"finish it with `synth sweep --resume` (same arguments)")
+
+
 def preview_sweep_into(root: Path, out: Path) -> dict[str, Any]:
-    """One gallery per variant (``out/<variant>/index.html``) and an index of the variants."""
+    """One gallery per variant (``out/<variant>/index.html``) and an index of the variants; an
+    interrupted sweep is previewed with what it holds and says so (``record["incomplete"]``, the
+    index page's first line)."""
     sweep = _json(root / "sweep.json", "sweep.json")
     variants = sweep.get("variants") if isinstance(sweep.get("variants"), list) else []
+    incomplete = sweep_completeness(root, sweep)
     rows = []
     for v in variants:
         name = str(_get(v, "name", default=""))
@@ -404,14 +428,17 @@ def preview_sweep_into(root: Path, out: Path) -> dict[str, Any]:
         rec = preview_dataset_into(root / name, out / name)
         rows.append((name, _get(v, "parameters", default={}) or {}, len(rec["samples"])))
     if not rows:
-        raise ConfigError(f"{root}: the sweep has no variant folders to preview")
-    body = "<table>\n<tr><th>variant</th><th>parameters</th><th>samples</th></tr>\n" + "\n".join(
+        raise ConfigError(f"{root}: the sweep has no variant folders to preview"
+                          + (f" ({incomplete})" if incomplete else ""))
+    note = f"<p class=\"bad\">{html.escape(incomplete)}</p>\n" if incomplete else ""
+    body = note + "<table>\n<tr><th>variant</th><th>parameters</th><th>samples</th></tr>\n" + "\n".join(
         f"<tr><td><a href=\"{html.escape(n)}/index.html\">{html.escape(n)}</a></td>"
         f"<td>{html.escape(', '.join(f'{k}={v}' for k, v in p.items()))}</td><td>{k}</td></tr>" for n, p, k in rows
     ) + "\n</table>"
     (out / "index.html").write_text(_page(f"synth sweep {root.resolve().name}", body), encoding="utf-8")
-    record = {"kind": "sweep", "source": str(root.resolve()), "variants": [n for n, _, _ in rows]}
-    (out / PREVIEW_JSON).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    record = {"kind": "sweep", "source": str(root.resolve()), "variants": [n for n, _, _ in rows],
+              "incomplete": incomplete}
+    write_json(out / PREVIEW_JSON, record)
     return record
 
 
@@ -421,29 +448,37 @@ def default_output(path: Path, kind: str) -> Path:
     if kind == "sample":
         ds = path.parent.parent
         if path.parent.name == "samples" and (ds / "dataset.json").exists():
-            return ds / "preview"
+            return ds / PREVIEW_DIR
         return path.with_name(f"{path.name}-preview")
-    return path / "preview"
+    return path / PREVIEW_DIR
 
 
-def write_preview(path: str | Path, out: str | Path | None = None) -> tuple[str, Path, int]:
-    """``synth preview``: returns (kind, output folder, number of sheets written).
+#: Where ``synth preview`` may write inside a dataset or a sweep (the dataset format's place for it).
+PREVIEW_DIR = "preview"
+
+
+def write_preview(path: str | Path, out: str | Path | None = None) -> tuple[str, Path, int, str | None]:
+    """``synth preview``: returns (kind, output folder, number of sheets written, a note: what an
+    interrupted sweep lacks, else None).
 
     The output appears whole: it is written into a temporary folder and renamed. An earlier
-    preview folder (holding ``preview.json``) is replaced; a sample's sheet is added to an
-    existing folder.
+    preview (its marker) is replaced; a sample's sheet is added to an earlier preview folder (or
+    a new one). The output may not be the input, contain it, or lie inside a dataset anywhere
+    but in its ``preview`` folder.
     """
     from synth.io.atomic import atomic_output_dir
+    from synth.io.outputs import check_output_place, is_output_of
 
     path = Path(path)
     kind = kind_of(path)
     out = Path(out) if out is not None else default_output(path, kind)
+    inputs = [("DATASET|SAMPLE", path)] if kind != "sample" else [("SAMPLE", path)]
+    check_output_place(out, inputs, allowed_in_dataset=(PREVIEW_DIR,))
     if kind == "sample":
-        with atomic_output_dir(out, "--out", merge=True) as tmp:
+        with atomic_output_dir(out, "--out", command="preview", merge=is_output_of(out, "preview")) as tmp:
             write_sample_sheet(path, tmp / f"{path.name}.png")
-        return kind, out, 1
-    replace = out.is_dir() and (out / PREVIEW_JSON).exists()
-    with atomic_output_dir(out, "--out", replace=replace) as tmp:
+        return kind, out, 1, None
+    with atomic_output_dir(out, "--out", command="preview") as tmp:  # replaces only an earlier preview
         rec = preview_dataset_into(path, tmp) if kind == "dataset" else preview_sweep_into(path, tmp)
     n = len(rec["samples"]) if kind == "dataset" else sum(1 for _ in out.glob("*/[0-9]*.png"))
-    return kind, out, n
+    return kind, out, n, rec.get("incomplete")

@@ -761,7 +761,8 @@ def sweep_record(source: SourceDataset, plan: SweepPlan, variants: Sequence[Vari
     }
 
 
-def check_sweep_output(out: Path, record: dict[str, Any], resume: bool, source_root: Path | None = None) -> None:
+def check_sweep_output(out: Path, record: dict[str, Any], resume: bool, source_root: Path | None = None, *,
+                       holding_lock: bool = False) -> None:
     """What :func:`open_sweep` refuses, checked without writing anything (``--dry-run`` runs it).
 
     Raises
@@ -778,6 +779,10 @@ def check_sweep_output(out: Path, record: dict[str, Any], resume: bool, source_r
         raise ConfigError(f"--out {out}: exists and is a file, expected a sweep folder")
     check_output_place(out, [("DATASET", source_root)], "--out",
                        own_dataset=lambda root: (root / SWEEP_JSON).is_file() and not (root / "dataset.json").is_file())
+    from synth.io.lock import refuse_if_locked
+
+    if not holding_lock:
+        refuse_if_locked(out, "--out")
     sj = out / SWEEP_JSON
     if sj.exists():
         if not resume:
@@ -810,7 +815,7 @@ def open_sweep(out: Path, record: dict[str, Any], resume: bool, source_root: Pat
             yield True
         return
     with folder_lock(out, "--out", "synth sweep"):
-        check_sweep_output(out, record, resume, source_root)
+        check_sweep_output(out, record, resume, source_root, holding_lock=True)
         yield False
 
 
@@ -914,6 +919,56 @@ def _stopped_message(exc: OSError, out: Path) -> str:
     return f"cannot write {where}: {os_reason(exc)}" + (f"; {hint}" if hint else "") + f"; {then}"
 
 
+def _develop_all(out: Path, source: SourceDataset, variants: Sequence[Variant], copy_gt: bool, workers: int,
+                 progress: bool) -> int:
+    """Develop every variant sample of the (locked) sweep ``out`` that is not complete yet, then
+    rebuild each variant's manifest; returns the number developed."""
+    from tqdm import tqdm
+
+    from synth.dataset.executors import WorkerDied, pool_imap
+    from synth.dataset.writer import SAMPLES_DIR, clean_partial, existing_samples, rebuild_manifest
+
+    for p in out.iterdir():
+        if p.name.startswith(".tmp-"):  # a variant root a killed run was making
+            shutil.rmtree(p, ignore_errors=True)
+    done: dict[str, set[int]] = {}
+    for v in variants:
+        vdir = out / v.name
+        if vdir.is_dir():
+            clean_partial(vdir)
+        done[v.name] = set(existing_samples(vdir)) if vdir.is_dir() else set()
+    work = []  # (source folder, source root, [(variant, variant root)], copy_gt) per sample
+    for index, folder in sorted(source.samples.items()):
+        jobs = [(v, out / v.name) for v in variants if index not in done[v.name]]
+        if jobs:
+            work.append((folder, source.root, jobs, copy_gt))
+    del done
+    total = len(variants) * len(source.samples)
+    todo = sum(len(j[2]) for j in work)
+    developed = 0
+    with tqdm(total=total, initial=total - todo, desc="variant samples", unit="pair", disable=not progress,
+              file=sys.stderr) as bar:
+        if workers == 1:
+            for folder, _, jobs, _ in work:
+                inputs = read_sample_inputs(folder)
+                for variant, vdir in jobs:
+                    ensure_variant_dataset(vdir, source.root, variant, copy_gt)
+                    develop_variant_sample(inputs, variant, vdir / SAMPLES_DIR, copy_gt=copy_gt)
+                    developed += 1
+                    bar.update(1)
+        else:
+            for job, n in pool_imap(_sweep_one_sample, work, min(workers, max(1, len(work))), limits=("opencv",)):
+                if isinstance(n, WorkerDied):
+                    raise SweepError(f"source sample {job[0]}: {n}; rerun with --resume (complete variant samples "
+                                     f"are kept)")
+                developed += n
+                bar.update(n)
+    for v in variants:
+        if (out / v.name).is_dir():
+            rebuild_manifest(out / v.name, v.config)
+    return developed
+
+
 def sweep_dataset(
     source_dir: str | Path,
     out_dir: str | Path,
@@ -955,11 +1010,6 @@ def sweep_dataset(
     SweepError
         ``out_dir`` cannot be used, or a write failed (the message names the file).
     """
-    from tqdm import tqdm
-
-    from synth.dataset.executors import WorkerDied, pool_imap
-    from synth.dataset.writer import SAMPLES_DIR, existing_samples, rebuild_manifest
-
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     check_grid_size(plan, max_variants)
@@ -968,56 +1018,18 @@ def sweep_dataset(
     variants = plan_variants(source.config, plan)  # validates every variant up front
     out = Path(out_dir)
     record = sweep_record(source, plan, variants)
-    developed = 0
     t0 = time.perf_counter()
-    with open_sweep(out, record, resume, source.root) as made_out:
-        try:
-            done: dict[str, set[int]] = {}
-            for p in out.iterdir():
-                if p.name.startswith(".tmp-"):  # a variant root a killed run was making
-                    shutil.rmtree(p, ignore_errors=True)
-            for v in variants:
-                vdir = out / v.name
-                if vdir.is_dir():
-                    from synth.dataset.writer import clean_partial
-
-                    clean_partial(vdir)
-                done[v.name] = set(existing_samples(vdir)) if vdir.is_dir() else set()
-            work = []  # (source folder, source root, [(variant, variant root)], copy_gt) per sample
-            for index, folder in sorted(source.samples.items()):
-                jobs = [(v, out / v.name) for v in variants if index not in done[v.name]]
-                if jobs:
-                    work.append((folder, source.root, jobs, copy_gt))
-            del done
-            total = len(variants) * len(source.samples)
-            todo = sum(len(j[2]) for j in work)
-            with tqdm(total=total, initial=total - todo, desc="variant samples", unit="pair", disable=not progress,
-                      file=sys.stderr) as bar:
-                if workers == 1:
-                    for job in work:
-                        folder, _, jobs, _ = job
-                        inputs = read_sample_inputs(folder)
-                        for variant, vdir in jobs:
-                            ensure_variant_dataset(vdir, source.root, variant, copy_gt)
-                            develop_variant_sample(inputs, variant, vdir / SAMPLES_DIR, copy_gt=copy_gt)
-                            developed += 1
-                            bar.update(1)
-                else:
-                    for job, n in pool_imap(_sweep_one_sample, work, min(workers, max(1, len(work))),
-                                            limits=("opencv",)):
-                        if isinstance(n, WorkerDied):
-                            raise SweepError(f"source sample {job[0]}: {n}; rerun with --resume (complete variant "
-                                             f"samples are kept)")
-                        developed += n
-                        bar.update(n)
-            for v in variants:
-                if (out / v.name).is_dir():
-                    rebuild_manifest(out / v.name, v.config)
-        except OSError as exc:
-            _clean_after_stop(out, variants, made_out)
-            raise SweepError(_stopped_message(exc, out)) from None
-        except BaseException:
-            _clean_after_stop(out, variants, made_out)
-            raise
+    try:
+        with open_sweep(out, record, resume, source.root) as made_out:
+            try:
+                developed = _develop_all(out, source, variants, copy_gt, workers, progress)
+            except OSError as exc:
+                _clean_after_stop(out, variants, made_out)
+                raise SweepError(_stopped_message(exc, out)) from None
+            except BaseException:
+                _clean_after_stop(out, variants, made_out)
+                raise
+    except OSError as exc:  # making or locking the sweep folder itself
+        raise SweepError(_stopped_message(exc, out)) from None
     elapsed = time.perf_counter() - t0
     return SweepSummary(len(variants), len(source.samples), developed, elapsed, out)

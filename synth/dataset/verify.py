@@ -160,6 +160,49 @@ def check_sample(folder: Path, export: dict[str, Any], skip: frozenset[str] = fr
     return problems
 
 
+def check_pattern_files(root: Path) -> list[str]:
+    """Problems of a dataset's pattern files (``pattern.png``, ``pattern_phase.exr``/``.npy``,
+    ``pattern.yaml``) against the pattern its ``dataset.json`` config makes: a pattern written
+    over them (``synth pattern --out DATASET`` of another config) is found here, not by the
+    networks trained on images of the true one."""
+    import yaml
+
+    from synth.config import config_from_dict
+    from synth.io import read_exr, read_png
+    from synth.rig.pattern import make_pattern, rgb_to_uint8
+
+    ds = root / "dataset.json"
+    try:
+        cfg = config_from_dict(read_json_mapping(ds, "synth dataset.json")["config"], str(ds))
+    except (ConfigError, KeyError, TypeError) as exc:
+        return [f"dataset: cannot rebuild the pattern from {ds}: {' '.join(str(exc).split())[:200]}"]
+    pattern = make_pattern(cfg.pattern, cfg.rig.projector.response)
+    problems: list[str] = []
+
+    def differs(name: str, same: Callable[[Path], bool]) -> None:
+        p = root / name
+        if not p.is_file():
+            problems.append(f"dataset: {name} is missing (the pattern of the config; `synth generate --resume` "
+                            f"writes it again)")
+            return
+        try:
+            ok = same(p)
+        except Exception as exc:  # noqa: BLE001 - any reader failure is a corrupt file to report
+            problems.append(f"dataset: {name} unreadable ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})")
+            return
+        if not ok:
+            problems.append(f"dataset: {name} does not match the pattern of the dataset's config (written over by "
+                            f"another pattern?); the images were rendered with the config's pattern")
+
+    phase = np.asarray(pattern.phase_rad, dtype=np.float32)
+    differs("pattern_phase.npy", lambda p: np.array_equal(np.load(p, allow_pickle=False), phase))
+    differs("pattern_phase.exr", lambda p: np.array_equal(read_exr(p)["phase"], phase))
+    differs("pattern.png", lambda p: np.array_equal(read_png(p), rgb_to_uint8(pattern.rgb)))
+    differs("pattern.yaml", lambda p: yaml.safe_load(p.read_text(encoding="utf-8"))
+            == pattern.config.model_dump(mode="json"))
+    return problems
+
+
 def missing_listed_samples(root: Path) -> list[str]:
     """Sample folders ``manifest.json`` lists that are not complete on disk (deleted, or a
     ``meta.json`` removed); empty when the dataset has no manifest. An unreadable manifest is an
@@ -220,6 +263,7 @@ def check_dataset(out_dir: Path) -> tuple[int, list[str]]:
         problems.append(f"dataset: manifest.json unreadable: {' '.join(str(exc).split())[:200]}")
     except (ValueError, KeyError, TypeError) as exc:
         problems.append(f"dataset: manifest.json incomplete ({type(exc).__name__}: {exc})")
+    problems += check_pattern_files(out_dir)
     errs = out_dir / ERRORS_DIR
     if errs.is_dir():
         for e in sorted(errs.glob("*.txt")):

@@ -10,13 +10,20 @@ Layout (Middlebury-2014 names inside each sample, drop-in for IGEV / RAFT-Stereo
     DIR/manifest.json            rebuilt from the sample folders
     DIR/splits/{train,val,test}.txt   "left right disp" paths relative to DIR
     DIR/samples/NNNNNN/          one folder per sample (see :data:`SAMPLE_FILES`)
+    DIR/.synth-lock              who writes the dataset (:mod:`synth.io.lock`)
+    DIR/errors/NNNNNN.txt        tracebacks of samples that failed
+    DIR/preview/                 ``synth preview``'s default output
 
-A sample is rendered into ``samples/.tmp-NNNNNN-<pid>`` and renamed to ``samples/NNNNNN`` only
-when every file is written, so a killed run never leaves a half sample that looks complete. The
-JSON files (``dataset.json``, ``manifest.json``, ``meta.json``) are themselves written to a
-temporary name and renamed. A write that fails (disk full, permission denied) raises
-:class:`SampleWriteError` naming the file, after removing the partial folder; completed samples
-are never touched.
+Nothing else is ever written into a dataset (:func:`synth.io.outputs.check_output_place`).
+
+A new dataset appears whole (its root files written into a temporary sibling, then renamed, the
+lock already held: :func:`open_dataset`). A sample is rendered into ``samples/.tmp-NNNNNN-<pid>``
+and renamed to ``samples/NNNNNN`` only when every file is written
+(:func:`synth.io.atomic.atomic_folder`), so a killed run never leaves a half sample that looks
+complete. The JSON files (``dataset.json``, ``manifest.json``, ``meta.json``) are themselves
+written to a temporary name and renamed. A write that fails (disk full, permission denied)
+raises :class:`SampleWriteError` naming the file, after removing the partial folder; completed
+samples are never touched.
 
 Test-only hook: the environment variable ``SYNTH_TEST_FAIL_SAMPLES`` (comma-separated sample
 indices, e.g. ``1,5``) makes :func:`generate_sample` raise :class:`InjectedFailure` for those
@@ -426,7 +433,7 @@ def _is_own_dataset(root: Path) -> bool:
     return (root / "dataset.json").is_file() and not (root / "sweep.json").is_file()
 
 
-def check_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> int:
+def check_output(out_dir: Path, cfg: GenerateConfig, resume: bool, *, holding_lock: bool = False) -> int:
     """What :func:`open_dataset` refuses, checked without writing anything (``--dry-run``
     runs it too); returns the number of complete samples already in ``out_dir``.
 
@@ -445,6 +452,10 @@ def check_output(out_dir: Path, cfg: GenerateConfig, resume: bool) -> int:
     if (out_dir.exists() or out_dir.is_symlink()) and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir} is a file, not a dataset folder; choose another --out")
     check_output_place(out_dir, (), "--out", own_dataset=_is_own_dataset)
+    from synth.io.lock import refuse_if_locked
+
+    if not holding_lock:
+        refuse_if_locked(out_dir, "--out")
     ds = out_dir / "dataset.json"
     if ds.exists() or ds.is_symlink():
         old = read_json_mapping(ds, "synth dataset.json")
@@ -516,7 +527,7 @@ def open_dataset(out_dir: Path, cfg: GenerateConfig, resume: bool, pattern: Patt
             yield
         return
     with folder_lock(out_dir, "--out", "synth generate"):
-        check_output(out_dir, cfg, resume)  # again, now that no other run can change it
+        check_output(out_dir, cfg, resume, holding_lock=True)  # again, now that no other run can change it
         _write_root(out_dir, cfg, pattern)  # only what is missing
         clean_partial(out_dir)
         yield

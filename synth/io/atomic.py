@@ -78,7 +78,12 @@ def make_parents(folder: Path, what: str, final: Path, *, raw: bool = False) -> 
     created = []
     try:
         for d in reversed(missing):
-            d.mkdir()
+            try:
+                d.mkdir()
+            except FileExistsError:
+                if d.is_dir():  # "a/.." exists once "a" is made
+                    continue
+                raise
             created.append(d)
     except OSError as exc:
         _remove_created(created)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from synth.errors import SynthError
 
-__all__ = ["LOCK_FILE", "FolderLockedError", "folder_lock", "lock_holder", "new_locked_folder"]
+__all__ = ["LOCK_FILE", "FolderLockedError", "folder_lock", "lock_holder", "new_locked_folder", "refuse_if_locked"]
 
 #: The lock file in a dataset or sweep folder.
 LOCK_FILE = ".synth-lock"
@@ -41,6 +41,28 @@ def lock_holder(folder: Path) -> str:
                 f"since {info.get('since', '?')}")
     except (OSError, ValueError, KeyError, TypeError):
         return "a process that has not written its name yet"
+
+
+def refuse_if_locked(folder: str | os.PathLike[str], what: str) -> None:
+    """Raise :class:`FolderLockedError` naming the holder when another process holds
+    ``folder``'s lock (checked without keeping it: what a run or a ``--dry-run`` says first)."""
+    import fcntl
+
+    path = Path(folder) / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise FolderLockedError(
+            f"{what} {folder}: another synth run is writing it ({lock_holder(Path(folder))}); wait for it to "
+            f"finish or stop it, then rerun (with --resume to finish it)") from None
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -75,7 +97,7 @@ def folder_lock(folder: str | os.PathLike[str], what: str, command: str) -> Iter
         info = {"pid": os.getpid(), "host": socket.gethostname(), "command": command,
                 "argv": sys.argv[1:], "since": datetime.datetime.now().isoformat(timespec="seconds")}
         os.ftruncate(fd, 0)
-        os.pwrite(fd, (json.dumps(info) + "\n").encode("utf-8"), 0)
+        os.pwrite(fd, (json.dumps(info, allow_nan=False) + "\n").encode("utf-8"), 0)
         yield
     finally:
         os.close(fd)  # releases the lock

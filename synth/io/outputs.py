@@ -107,10 +107,15 @@ def check_output_place(out: str | os.PathLike[str], inputs: Iterable[tuple[str, 
         Naming the output and the input or dataset it collides with.
     """
     o = _resolved(Path(out))
+    root = dataset_root_of(o)
+    rel = None if root is None else (o.relative_to(root) if o != root else Path("."))
+    allowed_place = rel is not None and any(rel == Path(a) or Path(a) in rel.parents for a in allowed_in_dataset)
     for name, path in inputs:
         if path is None:
             continue
         i = _resolved(Path(path))
+        if allowed_place and i == root:
+            continue  # the dataset's own place for this command's output (DATASET/preview)
         if o == i:
             raise ConfigError(f"{what} {out}: is the input {name} {path}; choose another output "
                               f"(synth never overwrites its inputs)")
@@ -118,16 +123,12 @@ def check_output_place(out: str | os.PathLike[str], inputs: Iterable[tuple[str, 
             raise ConfigError(f"{what} {out}: contains the input {name} {path}; choose an output outside it")
         if _inside(o, i):
             raise ConfigError(f"{what} {out}: lies inside the input {name} {path}; choose an output outside it")
-    root = dataset_root_of(o)
-    if root is None:
+    if root is None or allowed_place:
         return
     if root == o and own_dataset is not None and own_dataset(root):
         root = dataset_root_of(root.parent)  # its own dataset, unless that lies inside another one
         if root is None:
             return
-    rel = o.relative_to(root) if o != root else Path(".")
-    if any(rel == Path(a) or Path(a) in rel.parents for a in allowed_in_dataset):
-        return
     kind = "sweep" if (root / "sweep.json").is_file() and not (root / "dataset.json").is_file() else "dataset"
     allowed = "".join(f"; inside it, this command writes only to {root / a}" for a in allowed_in_dataset)
     where = "is the" if o == root else "lies inside the"

@@ -428,6 +428,14 @@ class PatternQuality:
         The threshold used for ``ambiguous_fraction`` (0.9).
     n_flat_windows
         Sampled windows with zero variance, left out of the statistics.
+    level_counts
+        int64 ``[n_phase_levels]``, projector pixels per distinct phase value, when the pattern
+        has at most ``n_bins`` of them (a fringe of ``period_cells`` cells has that many levels,
+        and bins then measure the bin layout, not the pattern: 16 levels leave 20 of 36 bins
+        empty); else None.
+    level_max_min_ratio, level_kl_bits
+        Flatness over those levels: max / min count, and the KL divergence to equal counts
+        (bits); None for a pattern with more levels than bins.
     """
 
     hist_edges_rad: NDArray[np.float64]
@@ -446,6 +454,9 @@ class PatternQuality:
     ambiguous_fraction: float
     ambiguous_zncc: float
     n_flat_windows: int
+    level_counts: NDArray[np.int64] | None = None
+    level_max_min_ratio: float | None = None
+    level_kl_bits: float | None = None
 
     @property
     def n_windows(self) -> int:
@@ -560,7 +571,15 @@ def pattern_quality(
     nz = p > 0
     kl_bits = float(np.sum(p[nz] * np.log2(p[nz] * n_bins)))
     max_min = float(counts.max() / counts.min()) if counts.min() > 0 else math.inf
-    n_levels = int(np.unique(pattern.phase_rad).size)
+    levels, level_counts = np.unique(pattern.phase_rad, return_counts=True)
+    n_levels = int(levels.size)
+    level_ratio = level_kl = None
+    if n_levels <= n_bins:
+        q_l = level_counts / level_counts.sum()
+        level_ratio = float(level_counts.max() / level_counts.min())
+        level_kl = float(np.sum(q_l * np.log2(q_l * n_levels)))
+    else:
+        level_counts = None
 
     rng = np.random.default_rng(seed)
     n_y = h - window_px + 1
@@ -603,4 +622,7 @@ def pattern_quality(
         ambiguous_fraction=float(np.mean(second_best > ambiguous_zncc)),
         ambiguous_zncc=ambiguous_zncc,
         n_flat_windows=n_flat,
+        level_counts=None if level_counts is None else level_counts.astype(np.int64),
+        level_max_min_ratio=level_ratio,
+        level_kl_bits=level_kl,
     )

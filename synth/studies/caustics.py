@@ -1016,7 +1016,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         out["experiment"] = [r.as_dict() for r in aperture_experiment(rig=rig, quick=args.quick)]
     res = measure_sampled_scenes(CausticStudyConfig(num_scenes=args.num_scenes, first_seed=args.first_seed))
     out["scenes"] = res if args.per_scene else {k: v for k, v in res.items() if k != "per_scene"}
-    print(json.dumps(out, indent=2, default=float))
+    from synth.io.text import json_text
+
+    print(json_text(out), end="")
     return 0
 
 

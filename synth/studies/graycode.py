@@ -313,12 +313,18 @@ def render_projector_basis(
     seed: int = 0,
     meshes: list | None = None,
     lenses=None,
+    progress: bool = False,
 ) -> BasisRenders:
     """Render grey drive images [H, W] (projector resolution) in both cameras: one scene load,
     3 renders per image and camera, the same Monte Carlo samples for every image (so that sums
     of renders equal renders of sums). Units as :func:`synth.render.passes.render_sample`'s projector
     pass (QE-weighted photon radiance, photons s⁻¹ m⁻² sr⁻¹). ``lenses``: the cameras' lenses
-    (a thin lens renders defocus, as in the dataset's passes)."""
+    (a thin lens renders defocus, as in the dataset's passes). ``progress``: a progress bar over
+    the renders on stderr."""
+    import sys
+
+    from tqdm import tqdm
+
     from synth.render.backend import mitsuba
 
     mi = mitsuba()
@@ -344,6 +350,8 @@ def render_projector_basis(
     scene = mi.load_dict(sc)
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     n = 0
+    bar = tqdm(total=len(drives) * 2 * len(renders), desc="Gray-code renders", unit="render", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True)
     for name, drive in drives.items():
         if drive.shape != first.shape:
             raise ConfigError(f"drive {name!r}: shape {drive.shape} differs from {first.shape}")
@@ -355,8 +363,10 @@ def render_projector_basis(
                 img = mi.render(scene, sensor=sensor_index(len(renders), i, j), spp=spp, seed=_seed32(seed, 11, i, j))
                 acc += np.array(img, dtype=np.float64)[..., 0:1] * np.asarray(r.to_camera_rgb)
                 n += 1
+                bar.update(1)
             cams.append((acc * PHOTONS_PER_J_AT_REF).astype(np.float32))
         out[name] = (cams[0], cams[1])
+    bar.close()
     texture.set_primary(None)
     for name, (a, b) in out.items():
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
@@ -380,10 +390,11 @@ class GraycodeRenders:
         return {f: (per_cam[0][f], per_cam[1][f]) for f in self.seq.frames}
 
 
-def render_graycode(ctx, spec, gc: GraycodeConfig, seed: int) -> GraycodeRenders:
+def render_graycode(ctx, spec, gc: GraycodeConfig, seed: int, progress: bool = False) -> GraycodeRenders:
     """Render the basis of the Gray-code sequence, the ambient pass and the GT of a scene.
 
-    ``ctx`` is a :class:`synth.dataset.writer.GenerationContext` (rig, spectra, render config)."""
+    ``ctx`` is a :class:`synth.dataset.writer.GenerationContext` (rig, spectra, render config);
+    ``progress``: a progress bar over the basis renders."""
     from synth.render.passes import render_sample
 
     rig, spectra, rcfg = ctx.rig, ctx.spectra, ctx.cfg.render
@@ -393,7 +404,7 @@ def render_graycode(ctx, spec, gc: GraycodeConfig, seed: int) -> GraycodeRenders
     meshes = build_meshes(spec)
     basis = render_projector_basis(spec, rig, spectra, seq.basis, spp=gc.spp, sampler=gc.sampler,
                                    max_depth=rcfg.projector_max_depth, seed=seed, meshes=meshes,
-                                   lenses=ctx.cfg.camera.lenses())
+                                   lenses=ctx.cfg.camera.lenses(), progress=progress)
     t1 = time.perf_counter()
     white = np.ones((rig.projector.height_px, rig.projector.width_px, 3), np.float32)
     has_ambient = spec.ambient.radiance_w_m2_sr_nm > 0
@@ -809,13 +820,15 @@ def with_albedo(spec, albedo: float):
 
 
 def simulate_graycode(ctx, spec, gc: GraycodeConfig | None = None, seed: int | None = None,
-                      sensor_overrides: dict[str, Any] | None = None) -> tuple[GraycodeResult, GraycodeRenders]:
-    """Render, capture, decode and evaluate one scene (``ctx``: a GenerationContext)."""
+                      sensor_overrides: dict[str, Any] | None = None,
+                      progress: bool = False) -> tuple[GraycodeResult, GraycodeRenders]:
+    """Render, capture, decode and evaluate one scene (``ctx``: a GenerationContext;
+    ``progress``: a progress bar over the renders)."""
     from synth.camera.pipeline import resolve_illuminant
 
     gc = gc or GraycodeConfig()
     seed = spec.seed if seed is None else int(seed)
-    renders = render_graycode(ctx, spec, gc, seed)
+    renders = render_graycode(ctx, spec, gc, seed, progress=progress)
     setups = camera_configs(ctx, sensor_overrides)
     illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     return measure(renders, setups, illum, gc, ctx.rig, seed), renders
@@ -858,7 +871,7 @@ CURVE_KEYS = ("epe_px", "rms_px", "bad_0p5", "bad_1", "bad_2", "coverage")
 
 
 def sweep(ctx, spec, key: str, values: list[float], gc: GraycodeConfig | None = None, seed: int | None = None,
-          renders: GraycodeRenders | None = None) -> list[dict[str, Any]]:
+          renders: GraycodeRenders | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """The label-noise curve: one row per value. ``albedo`` re-renders (every shape flat);
     every other key is a ``camera.sensor`` field (``ambient_level``, ``exposure_s``, ...) and
     re-uses one set of renders (``renders``, from :func:`render_graycode` of the same spec,
@@ -873,10 +886,10 @@ def sweep(ctx, spec, key: str, values: list[float], gc: GraycodeConfig | None = 
     for v in values:
         rendered_now = key == "albedo" or renders is None
         if key == "albedo":
-            renders = render_graycode(ctx, with_albedo(spec, v), gc, seed)
+            renders = render_graycode(ctx, with_albedo(spec, v), gc, seed, progress=progress)
             setups = camera_configs(ctx)
         else:
-            renders = renders or render_graycode(ctx, spec, gc, seed)
+            renders = renders or render_graycode(ctx, spec, gc, seed, progress=progress)
             setups = camera_configs(ctx, {key: v})
         res = measure(renders, setups, illum, gc, ctx.rig, seed)
         c = res.cost

@@ -88,14 +88,21 @@ def evaluate_split(
             if k == next(iter(sets)):
                 row["density"] = float(np.isfinite(pred[gt.valid]).mean()) if gt.valid.any() else float("nan")
         per_sample.append(row)
+    metrics = {k: a.result() for k, a in accs.items()}
+    first = next(iter(sets))
+    if metrics[first]["n_valid"] == 0:
+        raise ConfigError(f"split {split!r} of {dataset}: no pixel with valid GT (mask set {first!r}: "
+                          f"{'+'.join(sets[first])}) in its {len(folders)} sample(s); there is nothing to score")
     return {
         "dataset": str(Path(dataset).resolve()),
         "split": split,
         "num_samples": len(folders),
         "max_disp": max_disp,
         "mask_sets": {k: list(v) for k, v in sets.items()},
-        "metrics": {k: a.result() for k, a in accs.items()},
+        "metrics": metrics,
         "per_sample": per_sample,
+        "non_finite": "null in the JSON: not a finite number (a mask set without valid pixels has no metrics; "
+                      "an EPE is +inf when a prediction is missing at a valid pixel)",
     }
 
 
@@ -105,7 +112,21 @@ def format_table(result: dict[str, Any]) -> str:
             ("d1_kitti", "D1-KITTI %"), ("n_valid", "pixels")]
     head = f"{'mask':<10}" + "".join(f"{t:>12}" for _, t in cols)
     lines = [f"split {result['split']}: {result['num_samples']} samples", head, "-" * len(head)]
+    empty = []
     for k, m in result["metrics"].items():
-        cells = "".join(f"{m[c]:>12d}" if c == "n_valid" else f"{m[c]:>12.4f}" for c, _ in cols)
+        if not m["n_valid"]:
+            empty.append(k)
+            lines.append(f"{k:<10}" + "".join(f"{'n/a':>12}" for _ in cols[:-1]) + f"{0:>12d}")
+            continue
+        cells = "".join(f"{m[c]:>12d}" if c == "n_valid" else f"{_num(m[c]):>12}" for c, _ in cols)
         lines.append(f"{k:<10}{cells}")
+    if empty:
+        lines.append(f"(n/a: no valid GT pixel under the mask set(s) {', '.join(empty)})")
     return "\n".join(lines)
+
+
+def _num(x: float | None) -> str:
+    """``1.2345`` as ``'1.2345'``; +inf (a prediction missing at a valid pixel) as ``'inf'``."""
+    if x is None:
+        return "n/a"
+    return "inf" if x == float("inf") else ("n/a" if x != x else f"{x:.4f}")

@@ -23,7 +23,6 @@ projector masks are not used (they have none); that is a difference from ``synth
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from collections.abc import Sequence
@@ -53,6 +52,34 @@ def _check_source(src: Path) -> None:
     if not src.exists():
         raise InputFileError(f"export: {src} is missing")
     read_pfm(src) if src.suffix == ".pfm" else check_png_complete(src)
+
+
+def _check_meta(folder: Path) -> None:
+    """A sample's ``meta.json`` must be a synth record (an empty or foreign one means the
+    sample is damaged, even though the export itself does not copy it)."""
+    from synth.io.text import read_json_mapping, require_key
+
+    meta = read_json_mapping(folder / "meta.json", "sample meta.json")
+    require_key(meta, folder / "meta.json", "rig", "width_px")
+
+
+#: The smallest side, in pixels, an exported view may have: RAFT-Stereo and IGEV-Stereo match
+#: 1/4-resolution features (and pad their input to a multiple of 32), so below 16 px a view has
+#: fewer than 4 feature columns or rows left to correlate: nothing a network can learn from.
+MIN_EXPORT_SIDE_PX = 16
+
+
+def _check_useful_size(image: Path, scale: float, crop_hw: tuple[int, int] | None) -> None:
+    """Refuse a ``--scale`` / ``--crop`` that leaves less than :data:`MIN_EXPORT_SIDE_PX` a side."""
+    from synth.io import read_png
+
+    h, w = read_png(image).shape[:2]
+    plan = resample_plan(w, h, scale, crop_hw)
+    ch, cw = plan["crop_hw"]
+    if min(ch, cw) < MIN_EXPORT_SIDE_PX:
+        what = f"--scale {scale:g}" + (f" and --crop {crop_hw[0]} {crop_hw[1]}" if crop_hw else "")
+        raise ConfigError(f"export {what}: leaves {cw}x{ch} px of the {w}x{h} px views, less than the "
+                          f"{MIN_EXPORT_SIDE_PX} px a side a stereo network needs; use a larger --scale or crop")
 
 
 def _place(src: Path, dst: Path, copy: bool) -> None:
@@ -157,8 +184,10 @@ def export_sceneflow(
     force
         Replace a non-empty ``out`` that is not an export of this dataset.
     """
+    from synth.dataset.verify import require_listed_samples
     from synth.io.atomic import atomic_output_dir
-    from synth.io.text import read_json_mapping
+    from synth.io.outputs import OUTPUT_MARKER, check_output_place, is_output_of
+    from synth.io.text import read_json_mapping, write_json
 
     if image not in SCENEFLOW_IMAGES:
         raise ConfigError(f"export --image: {image!r} is not one of {', '.join(SCENEFLOW_IMAGES)}")
@@ -170,17 +199,18 @@ def export_sceneflow(
     dataset, out = Path(dataset), Path(out)
     if not dataset.is_dir():
         raise ConfigError(f"export: DATASET {dataset} is not a folder")
+    check_output_place(out, [("DATASET", dataset)])
     replace = False
     if out.is_dir() and any(out.iterdir()):
+        if not is_output_of(out, "export"):
+            raise ConfigError(f"export --out {out}: is not empty and holds no earlier export (no {OUTPUT_MARKER} or "
+                              f"export.json); choose a new folder (--force replaces only an earlier export: synth "
+                              f"never deletes what it did not write)")
         rec_path = out / "export.json"
-        same = False
-        if rec_path.is_file():
-            old = read_json_mapping(rec_path, "synth export.json")
-            same = old.get("dataset") == str(dataset.resolve())
-        if not (same or force):
-            what = "an export of another dataset" if rec_path.is_file() else "not an export"
-            raise ConfigError(f"export --out {out}: is not empty and holds {what}; choose a new folder "
-                              f"(or pass --force to replace it)")
+        old = read_json_mapping(rec_path, "synth export.json") if rec_path.is_file() else {}
+        if old.get("dataset") != str(dataset.resolve()) and not force:
+            raise ConfigError(f"export --out {out}: holds an export of another dataset ({old.get('dataset')}); "
+                              f"choose a new folder, or pass --force to replace that export")
         replace = True
     resampled = scale != 1.0 or crop_hw is not None
     jobs: list[tuple[Path, str, Path]] = []  # (source, its kind, path under the tree)
@@ -199,8 +229,13 @@ def export_sceneflow(
             samples.append({"sample": str(folder), "split": split, "sceneflow": str(rel)})
     if counts["TRAIN"] + counts["TEST"] == 0:
         raise ConfigError(f"export: {dataset} has no samples in its splits")
+    require_listed_samples(dataset, "export")
+    for s in samples:
+        _check_meta(Path(s["sample"]))
     for src in dict.fromkeys(src for src, _, _ in jobs):
         _check_source(src)
+    if resampled:
+        _check_useful_size(jobs[0][0], scale, crop_hw)
     record = {
         "layout": "sceneflow",
         "dataset": str(dataset.resolve()),
@@ -217,11 +252,11 @@ def export_sceneflow(
         "raft_stereo_root": str(out.resolve()),
         "samples": samples,
     }
-    with atomic_output_dir(out, "--out", replace=replace) as tmp:
+    with atomic_output_dir(out, "--out", command="export", replace=replace) as tmp:
         for src, _, rel in jobs:
             if resampled:
                 _write_resampled(src, tmp / rel, scale, crop_hw)
             else:
                 _place(src, tmp / rel, copy)
-        (tmp / "export.json").write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+        write_json(tmp / "export.json", record)
     return record

@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from synth.errors import ConfigError
+from synth.io.text import json_text
 from synth.train.models import MODELS, final_prediction
 
 CHECKPOINT = "checkpoint.pth"
@@ -218,11 +219,11 @@ def build_model(name: str, max_disp: int, model_kwargs: dict[str, Any] | None = 
     except TypeError as exc:
         if "keyword argument" not in str(exc):
             raise  # a bug inside the model, not the user's arguments
-        raise ConfigError(f"--model-kwargs {json.dumps(kwargs)}: model {name!r} does not take them ({exc})") from None
+        raise ConfigError(f"--model-kwargs {json_text(kwargs, indent=None)}: model {name!r} does not take them ({exc})") from None
     except ValueError as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"--model-kwargs {json.dumps(kwargs)}: model {name!r} refuses them ({exc})") from None
+        raise ConfigError(f"--model-kwargs {json_text(kwargs, indent=None)}: model {name!r} refuses them ({exc})") from None
 
 
 def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
@@ -278,15 +279,24 @@ def network_predictor(model: nn.Module, input_mode: str, device: str | None = No
     return predict
 
 
-def evaluate_model(model: nn.Module, dataset: str | Path, split: str, input_mode: str, masks: str,
-                   max_samples: int | None = None) -> dict[str, float]:
-    """Aggregate metrics (:class:`~synth.train.metrics.MetricAccumulator`) of a model on a split."""
+def split_folders(roots: str | Path | Sequence[str | Path], split: str) -> list[Path]:
+    """The sample folders of ``split`` over dataset roots, a sweep folder expanding into its
+    variants (:func:`synth.train.samples.dataset_roots`), in that order."""
+    from synth.train.samples import dataset_roots, read_split
+
+    return [f for r in dataset_roots(roots) for f in read_split(r, split)]
+
+
+def evaluate_model(model: nn.Module, dataset: str | Path | Sequence[str | Path], split: str, input_mode: str,
+                   masks: str, max_samples: int | None = None) -> dict[str, float]:
+    """Aggregate metrics (:class:`~synth.train.metrics.MetricAccumulator`) of a model on a split
+    of a dataset root, a sweep folder (every variant's split) or a list of them."""
     from synth.train.metrics import MetricAccumulator
-    from synth.train.samples import load_ground_truth, parse_masks, read_split
+    from synth.train.samples import load_ground_truth, parse_masks
 
     acc = MetricAccumulator()
     predict = network_predictor(model, input_mode)
-    folders = read_split(dataset, split)
+    folders = split_folders(dataset, split)
     if not folders:
         raise ConfigError(f"split {split!r} of {dataset} is empty")
     for folder in folders[:max_samples]:
@@ -325,7 +335,7 @@ def _truncate_log(path: Path, step: int) -> None:
             break
         if isinstance(r, dict) and isinstance(r.get("step"), int) and r["step"] <= step:
             keep.append(r)
-    path.write_text("".join(json.dumps(r) + "\n" for r in keep), encoding="utf-8")
+    path.write_text("".join(json_text(r, indent=None) + "\n" for r in keep), encoding="utf-8")
 
 
 @dataclass
@@ -356,10 +366,16 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False, progre
     from synth.train.augment import AugmentConfig
     from synth.train.dataset import SynthStereoDataset
 
+    from synth.io.outputs import check_output_place
+
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is a file, expected a run folder")
+    check_output_place(out, [*(("--dataset", d) for d in cfg.dataset), ("--val-dataset", cfg.val_dataset)])
     ckpt_path = out / CHECKPOINT
+    if out.is_dir() and not ckpt_path.exists() and not resume and any(out.iterdir()):
+        raise ConfigError(f"--out {out}: exists and is not empty, and holds no training run (no {CHECKPOINT}); "
+                          f"choose a new or empty folder (synth never writes into a folder of yours)")
     ckpt = None
     if ckpt_path.exists():
         if not resume:
@@ -414,7 +430,7 @@ def _run_training(cfg: TrainConfig, out: Path, ckpt: dict[str, Any] | None, ds, 
             sched = torch.optim.lr_scheduler.OneCycleLR(
                 opt, cfg.lr, total_steps=schedule_steps(cfg.steps), pct_start=cfg.pct_start, cycle_momentum=False,
                 anneal_strategy="linear", last_epoch=step - 1)
-    (out / CONFIG).write_text(json.dumps(cfg.to_dict(), indent=2) + "\n", encoding="utf-8")
+    (out / CONFIG).write_text(json_text(cfg.to_dict()), encoding="utf-8")
     log_path = out / LOG
     if ckpt is not None:
         _truncate_log(log_path, step)
@@ -428,21 +444,20 @@ def _run_training(cfg: TrainConfig, out: Path, ckpt: dict[str, Any] | None, ds, 
     val_root = cfg.val_dataset or cfg.dataset[0]
 
     def validate(s: int, secs: float) -> dict[str, float]:
-        from synth.train.samples import read_split
-
         done = [r["val"] for r in read_log(log_path) if r.get("step") == s and "val" in r]
         if done:  # validated at this step before (a resumed run that had finished): once only
             return done[-1]
-        if not read_split(val_root, cfg.val_split):
+        if not split_folders(val_root, cfg.val_split):
             return {}
         m = evaluate_model(model, val_root, cfg.val_split, cfg.input, cfg.masks, cfg.val_max_samples)
         with log_path.open("a", encoding="utf-8") as f:
-            f.write(json.dumps({"step": s, "val": m, "seconds": round(secs, 3)}) + "\n")
+            f.write(json_text({"step": s, "val": m, "seconds": round(secs, 3)}, indent=None) + "\n")
         return m
 
     model.train()
     t0 = time.perf_counter()
-    loss_v = float("nan")
+    # the loss of the last step taken (a resumed run that has nothing left to do: from the log)
+    loss_v = next((float(r["loss"]) for r in reversed(read_log(log_path)) if r.get("loss") is not None), float("nan"))
     val: dict[str, float] | None = None
     saved_step = step
     with tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.model}/{cfg.input}", unit="step",
@@ -470,7 +485,7 @@ def _run_training(cfg: TrainConfig, out: Path, ckpt: dict[str, Any] | None, ds, 
                 step += 1
                 loss_v = float(loss.detach())
                 secs = seconds0 + time.perf_counter() - t0
-                log.write(json.dumps({"step": step, "loss": loss_v, "lr": lr, "seconds": round(secs, 3)}) + "\n")
+                log.write(json_text({"step": step, "loss": loss_v, "lr": lr, "seconds": round(secs, 3)}, indent=None) + "\n")
                 log.flush()
                 bar.set_postfix(loss=f"{loss_v:.3f}", lr=f"{lr:.2e}")
                 bar.update(1)

@@ -54,9 +54,15 @@ def disparity_to_points(
     return np.stack([x, y, zz], axis=1).astype(np.float32), mask
 
 
+#: The comment line of every PLY synth writes (how ``synth pointcloud`` recognises its own file).
+PLY_COMMENT = "comment synth point cloud, rig frame (OpenCV axes), metres"
+
+
 def write_ply(path: str | Path, xyz: npt.ArrayLike, rgb: npt.ArrayLike) -> None:
     """Binary little-endian PLY: one ``vertex`` element with ``x y z`` float32 and
     ``red green blue`` uchar (what Open3D, MeshLab and trimesh read)."""
+    from synth.io.files import write_bytes
+
     p = np.asarray(xyz, dtype=np.float32)
     c = np.asarray(rgb, dtype=np.uint8)
     if p.ndim != 2 or p.shape[1] != 3 or c.shape != p.shape:
@@ -65,31 +71,104 @@ def write_ply(path: str | Path, xyz: npt.ArrayLike, rgb: npt.ArrayLike) -> None:
     rec["x"], rec["y"], rec["z"] = p[:, 0], p[:, 1], p[:, 2]
     rec["r"], rec["g"], rec["b"] = c[:, 0], c[:, 1], c[:, 2]
     header = (
-        "ply\nformat binary_little_endian 1.0\ncomment synth point cloud, rig frame (OpenCV axes), metres\n"
+        f"ply\nformat binary_little_endian 1.0\n{PLY_COMMENT}\n"
         f"element vertex {len(p)}\nproperty float x\nproperty float y\nproperty float z\n"
         "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
     )
-    with open(path, "wb") as f:
-        f.write(header.encode("ascii"))
-        f.write(rec.tobytes())
+    write_bytes(path, header.encode("ascii") + rec.tobytes())
+
+
+def is_synth_ply(path: Path) -> bool:
+    """Whether ``path`` is a PLY that :func:`write_ply` wrote (its header's comment line)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(200)
+    except OSError:
+        return False
+    return head.startswith(b"ply\n") and PLY_COMMENT.encode("ascii") in head
+
+
+def is_synth_colormap(path: Path) -> bool:
+    """Whether ``path`` (a PNG, or its ``.png.json`` legend) is a colour-mapped image of
+    :func:`colormap_png`: its JSON legend exists and names it."""
+    side = path if path.suffix == ".json" else Path(f"{path}.json")
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    png = side.with_suffix("")  # x.png.json -> x.png
+    return isinstance(data, dict) and data.get("image") == png.name and {"quantity", "colormap"} <= set(data)
+
+
+def robust_upper(values: np.ndarray) -> float:
+    """Top of a colour scale of non-negative errors that outliers do not set: the median plus
+    four robust standard deviations (1.4826 x the median absolute deviation), at most the 99th
+    percentile and at least a tenth of it (1.0 for no spread). A few wild matches then show
+    saturated instead of turning every other pixel dark."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return 1.0
+    med = float(np.median(v))
+    mad = float(np.median(np.abs(v - med)))
+    p99 = float(np.percentile(v, 99))
+    hi = min(med + 4.0 * 1.4826 * mad, p99)
+    hi = max(hi, 0.1 * p99)
+    return hi if hi > 0 else 1.0
+
+
+#: Width of the legend strip under a colour-mapped image (the image is padded to it when narrower).
+LEGEND_WIDTH_PX = 360
+
+
+def _legend(width: int, vmin: float, vmax: float, what: str, unit: str, saturated: bool) -> np.ndarray:
+    """A colour bar with ticks, and a caption, uint8 RGB [H, width, 3]."""
+    from synth.dataset.preview import FONT, colour_bar, nice_ticks
+
+    span = vmax - vmin if vmax > vmin else 1.0
+    labels = [((t - vmin) / span, f"{t:g}") for t in nice_ticks(vmin, vmax)]
+    bar = colour_bar(width, cv2.COLORMAP_TURBO, labels)
+    caption = np.full((18, width, 3), 255, np.uint8)
+    text = f"{what} ({unit}); black: no value" + (f"; >= {vmax:.3g} {unit} saturated" if saturated else "")
+    scale = 0.38
+    while scale > 0.2 and cv2.getTextSize(text, FONT, scale, 1)[0][0] > width - 8:
+        scale -= 0.02
+    cv2.putText(caption, text, (4, 13), FONT, scale, (20, 20, 20), 1, cv2.LINE_AA)
+    return np.concatenate([bar, caption], axis=0)
 
 
 def colormap_png(path: str | Path, values: npt.ArrayLike, vmin: float, vmax: float, what: str, unit: str, *,
                  sidecar_path: str | Path | None = None, image_name: str | None = None) -> dict[str, Any]:
-    """Write ``values`` colour-mapped (OpenCV TURBO, vmin -> dark blue, vmax -> dark red; non-finite
-    -> black) and a JSON sidecar (``sidecar_path``, default ``<path>.json``) with the scale, naming
-    the image ``image_name`` (default: the file's name); returns the sidecar data."""
+    """Write ``values`` colour-mapped (OpenCV TURBO, vmin -> dark blue, vmax -> dark red, values
+    beyond the scale saturated; non-finite -> black) with its legend under it in the image (a
+    colour bar with ticks in ``unit`` and a caption; the image is padded white on the right to
+    :data:`LEGEND_WIDTH_PX` when narrower), and a JSON sidecar (``sidecar_path``, default
+    ``<path>.json``) with the scale, naming the image ``image_name`` (default: the file's name);
+    returns the sidecar data. The data occupy the top-left ``H x W`` pixels."""
+    from synth.io.files import write_bytes, write_text
+    from synth.io.text import json_text
+
     a = np.asarray(values, dtype=np.float64)
     ok = np.isfinite(a)
     span = vmax - vmin if vmax > vmin else 1.0
     t = np.zeros(a.shape, dtype=np.uint8)
     t[ok] = np.clip(np.rint((a[ok] - vmin) / span * 255.0), 0, 255).astype(np.uint8)
-    bgr = cv2.applyColorMap(t, cv2.COLORMAP_TURBO)
-    bgr[~ok] = 0
-    if not cv2.imwrite(str(path), bgr):
-        raise OutputError(f"could not write {path}")
+    rgb = np.ascontiguousarray(cv2.applyColorMap(t, cv2.COLORMAP_TURBO)[..., ::-1])
+    rgb[~ok] = 0
+    h, w = a.shape
+    width = max(w, LEGEND_WIDTH_PX)
+    legend = _legend(width, vmin, vmax, what, unit, bool(np.any(a[ok] > vmax)))
+    canvas = np.full((h + legend.shape[0], width, 3), 255, np.uint8)
+    canvas[:h, :w] = rgb
+    canvas[h:] = legend
+    ok_enc, png = cv2.imencode(".png", np.ascontiguousarray(canvas[..., ::-1]))
+    if not ok_enc:
+        raise OutputError(f"could not encode {path}")
+    write_bytes(path, png.tobytes())
     side = {"image": image_name or Path(path).name, "quantity": what, "unit": unit, "colormap": "turbo (OpenCV COLORMAP_TURBO)",
             "vmin": float(vmin), "vmax": float(vmax), "black": "no value (no GT or no prediction)",
+            "saturated_fraction": float(np.mean(a[ok] > vmax)) if ok.any() else 0.0,
+            "data_hw": [int(h), int(w)], "legend": "in the image, under the data",
             "mean": float(a[ok].mean()) if ok.any() else None, "median": float(np.median(a[ok])) if ok.any() else None}
-    Path(sidecar_path or str(path) + ".json").write_text(json.dumps(side, indent=2) + "\n", encoding="utf-8")
+    write_text(sidecar_path or str(path) + ".json", json_text(side))
     return side

@@ -50,7 +50,7 @@ _RUNNER = textwrap.dedent(
         out[split] = {"n": len(ds), "disparity": ds.disparity_list[:3], "img": list(img1.shape),
                       "flow": list(flow.shape), "valid_fraction": float(valid.mean()),
                       "flow_first_valid": float(flow[0][valid > 0.5][0])}
-    print(json.dumps(out))
+    print(json.dumps(out))  # not written anywhere: read back by run_reference_loader
     """
 )
 
@@ -87,8 +87,10 @@ def main(argv: list[str] | None = None) -> int:
             if not git_dir.is_dir():
                 print(f"{name}: no mirror at {git_dir}")
                 continue
+            from synth.io.text import json_text
+
             got = run_reference_loader(git_dir, sub, out / root if root else out)
-            print(f"{name}: {json.dumps(got)} (disparity sign as stored by them: {sign:+.0f})")
+            print(f"{name}: {json_text(got, indent=None)} (disparity sign as stored by them: {sign:+.0f})")
     return 0
 
 
