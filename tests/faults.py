@@ -211,8 +211,8 @@ class FullDisk:
         real_exr = exr.OpenEXR
 
         class _File:
-            def __init__(self, *args) -> None:
-                self._f = real_exr.File(*args)
+            def __init__(self, *args, **kwargs) -> None:
+                self._f = real_exr.File(*args, **kwargs)
 
             def write(self, path) -> None:
                 self._f.write(path)

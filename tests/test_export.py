@@ -31,6 +31,7 @@ def fake_dataset(tmp_path):
         for i in idx:
             s = root / "samples" / f"{i:06d}"
             s.mkdir(parents=True)
+            (s / "meta.json").write_text(json.dumps({"rig": {"width_px": 8, "height_px": 6}}))  # export checks it
             for v in (0, 1):
                 write_png_u8(s / f"im{v}.png", rng.integers(0, 256, (6, 8, 3), dtype=np.uint8))
                 write_png_u8(s / f"ppn{v}.png", rng.integers(0, 256, (6, 8, 3), dtype=np.uint8))

@@ -62,7 +62,9 @@ def test_pattern_cli_with_the_paper_preset(tmp_path, capsys) -> None:
     out = tmp_path / "p"
     assert main(["pattern", "--config", str(REPO / "render_configs" / "paper.yaml"), "--out", str(out),
                  "--max-disp", "16"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["pattern.png", "pattern.yaml", "pattern_phase.exr", "pattern_phase.npy"]
+    # the pattern files, and the marker that lets a later `synth pattern` (and nothing else) replace them
+    assert sorted(p.name for p in out.iterdir()) == [".synth-output.json", "pattern.png", "pattern.yaml",
+                                                     "pattern_phase.exr", "pattern_phase.npy"]
 
 
 def _all_help() -> dict[str, str]:
@@ -149,10 +151,12 @@ def test_resume_and_its_dry_run_use_the_datasets_config(ds_copy, capsys) -> None
     ranges = [r["disparity_range_px"] for r in json.loads((ds_copy / "manifest.json").read_text())["samples"]]
     lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
     assert f"disparity in the data {lo:.0f}-{hi:.0f} px" in out, out
-    # without --resume the built-in defaults (1920x1200 based) would be refused, with a hint
+    # without --resume the built-in defaults (1920x1200 based) would be refused, with a hint; a
+    # config other than the dataset's is bad input (exit 2), and the line names the keys that differ
     assert main(["generate", "--resume", "--config", str(REPO / "render_configs" / "paper.yaml"), "--out", str(ds_copy),
-                 "--num", "3", "--dry-run"]) == 1
-    assert "another config" in one_error_line(capsys.readouterr().err)
+                 "--num", "3", "--dry-run"]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert "the config differs from the dataset's in" in line and "rig.resolution_scale: 1.0 in this run, 0.05" in line
 
 
 # ---------------------------------------------------------------------------------------------

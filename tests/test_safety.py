@@ -273,13 +273,13 @@ def test_a_stopped_sweep_leaves_no_empty_variant_folder(ws, tmp_path, monkeypatc
     monkeypatch.setattr(sweep, "develop_variant_sample", real)
     capsys.readouterr()
     assert main([*argv, "--resume"]) == 0
-    assert "nan" not in capsys.readouterr().out
+    assert not _says_nan(capsys.readouterr().out)
     for v in ("v000", "v001"):
         assert sorted(p.name for p in (out / v / "samples").iterdir()) == ["000000", "000001", "000002"]
     capsys.readouterr()
     assert main([*argv, "--resume"]) == 0
     summary = capsys.readouterr().out
-    assert "nothing left to develop" in summary and "nan" not in summary, summary
+    assert "nothing left to develop" in summary and not _says_nan(summary), summary
 
 
 # ---------------------------------------------------------------------------------------------
@@ -294,7 +294,9 @@ def test_generate_on_a_full_disk(tiny_world, tmp_path, capsys) -> None:
         argv = ["generate", "--config", str(tiny_world["cfg"]), "--out", str(ds), "--workers", "1", "--no-progress"]
         assert main([*argv, "--num", "1"]) == 0
         before = snapshot(ds / "samples")
-        disk.fill(60_000)  # less than a sample (~360 kB)
+        # room for the up-front estimate of a sample (257 kB, estimated low on purpose: it is made
+        # of full-resolution file sizes) but not for the sample itself (358 kB measured)
+        disk.fill(300_000)
         capsys.readouterr()
         assert main([*argv, "--num", "2", "--resume"]) == 1
         line = one_error_line(capsys.readouterr().err)
@@ -380,7 +382,7 @@ def test_eval_of_missing_predictions_writes_valid_json(ws, tmp_path, capsys) -> 
     capsys.readouterr()
     assert main(["eval", str(ws["ds"]), "--pred", str(pred), "--split", "val"]) == 0
     table = capsys.readouterr().out
-    assert "inf" in table and "nan" not in table, table
+    assert "inf" in table and not _says_nan(table), table
     result = _strict_json(pred / "eval_val.json")
     assert result["metrics"]["all"]["epe"] is None and result["metrics"]["all"]["n_valid"] > 0
     assert main(["eval", str(ws["ds"]), "--pred", str(pred), "--split", "val"]) == 0, "replaces its own result"
@@ -439,11 +441,13 @@ def test_output_folders_follow_the_umask(ws, tmp_path) -> None:
 
 
 def test_ppn_of_a_samples_own_images_reproduces_its_ppn(ws, tmp_path, capsys) -> None:
-    """The defaults come from the sample (its ISP's linear tone, its PPN config): the phase
-    matches the sample's own within the 8-bit rounding of im0.png. Measured on the tiny sample:
-    the valid masks agree on 99.98 % of the pixels, phase error median 0.01 rad; the former
-    default (--inverse-tone srgb) left 12 % of the pixels valid."""
-    from synth.io import read_exr
+    """The defaults come from the sample (its ISP's linear tone, its PPN config): wherever
+    im0.png holds the signal (no channel clipped at 0 or 255; the sample's own PPN decodes the
+    ISP's linear output before the 8-bit clip), the phase matches the sample's within the 8-bit
+    rounding. Measured on the tiny sample: masks agree on 99.98 % of the pixels, phase error
+    median 0.008 rad and modulation ratio 1.0004 on the unclipped pixels; with the former
+    default (--inverse-tone srgb) the masks agree on 84-89 % and the phase error is 0.20 rad."""
+    from synth.io import read_exr, read_png
 
     s = ws["sample"]
     assert main(["ppn", str(s / "im0.png"), str(s / "im1.png"), "--out", str(tmp_path / "p")]) == 0
@@ -451,13 +455,23 @@ def test_ppn_of_a_samples_own_images_reproduces_its_ppn(ws, tmp_path, capsys) ->
     for v in (0, 1):
         mine, theirs = read_exr(tmp_path / "p" / f"ppn{v}.exr"), read_exr(s / f"ppn{v}.exr")
         m_ok, t_ok = mine["modulation"] >= 0.01, theirs["modulation"] >= 0.01
-        assert np.mean(m_ok == t_ok) > 0.995  # measured 0.9998 (view 0)
-        both = m_ok & t_ok
-        err = np.abs(np.angle(np.exp(1j * (mine["phase"][both] - theirs["phase"][both]))))
-        assert np.median(err) < 0.05  # rad; the 8-bit rounding of the images (measured ~0.01)
+        assert np.mean(m_ok == t_ok) > 0.995  # measured 0.9998 and 1.0
+        im = read_png(s / f"im{v}.png")
+        signal = m_ok & t_ok & ~((im >= 255) | (im <= 0)).any(axis=2)
+        assert signal.sum() > 100
+        err = np.abs(np.angle(np.exp(1j * (mine["phase"][signal] - theirs["phase"][signal]))))
+        assert np.median(err) < 0.02  # rad; measured 0.008 and 0.009 (8-bit rounding)
+        ratio = np.median(mine["modulation"][signal] / theirs["modulation"][signal])
+        assert abs(ratio - 1.0) < 0.01  # measured 1.0004 and 1.0001
     text = subprocess.run([sys.executable, "-m", "synth.cli", "ppn", "--help"], capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": str(REPO)}).stdout
     assert "decoder 'standard' by default" in " ".join(text.split()) and "(paper eq. 4)" not in text
+
+
+def _says_nan(text: str) -> bool:
+    import re
+
+    return re.search(r"\bnan\b", text, re.IGNORECASE) is not None
 
 
 def test_summaries_never_say_nan(ws, tmp_path, capsys) -> None:
@@ -465,7 +479,7 @@ def test_summaries_never_say_nan(ws, tmp_path, capsys) -> None:
     capsys.readouterr()
     assert main(["generate", "--num", "3", "--out", str(ds), "--resume", "--no-progress"]) == 0
     out = capsys.readouterr().out
-    assert "nothing left to render" in out and "nan" not in out, out
+    assert "nothing left to render" in out and not _says_nan(out), out
     run = tmp_path / "run"
     common = ["--crop", "32", "64", "--batch", "1", "--no-progress"]
     assert main(["train", "--dataset", str(ds), "--out", str(run), "--steps", "1", *common]) == 0
@@ -474,7 +488,7 @@ def test_summaries_never_say_nan(ws, tmp_path, capsys) -> None:
     assert main(["train", "--out", str(run), "--resume", "--no-progress"]) == 0  # a finished run
     again = capsys.readouterr().out
     loss = first.split("last loss ")[1].split(";")[0]
-    assert "nan" not in again and f"last loss {loss}" in again, (first, again)
+    assert not _says_nan(again) and f"last loss {loss}" in again, (first, again)
 
 
 def test_train_takes_a_sweep_folder_as_its_help_says(ws, tmp_path, capsys) -> None:
@@ -541,3 +555,92 @@ def test_pointcloud_error_image_is_scaled_robustly_with_its_legend_inside(ws, tm
     assert img.shape[0] > h + 30 and img.shape[1] == max(w, LEGEND_WIDTH_PX), img.shape
     legend = img[h:]
     assert (legend < 250).any(axis=2).mean() > 0.05, "the colour bar and its ticks are drawn under the data"
+
+
+# ---------------------------------------------------------------------------------------------
+# 8. The one atomic-folder mechanism and the placement rules, as units
+# ---------------------------------------------------------------------------------------------
+
+
+def test_atomic_folder_keeps_an_identical_complete_folder_and_refuses_an_incomplete_one(tmp_path) -> None:
+    from synth.io.atomic import FolderExistsError, atomic_folder
+
+    complete = lambda p: (p / "meta.json").is_file()  # noqa: E731
+    final = tmp_path / "000001"
+    stale = tmp_path / ".tmp-000001-77"
+    stale.mkdir()
+    (stale / "junk").write_text("from a killed process with the same pid")
+    with atomic_folder(final, tmp_name=stale.name, policy="keep_complete", complete=complete) as f:
+        assert sorted(p.name for p in f.tmp.iterdir()) == [], "a leftover of the same name is cleared first"
+        (f.tmp / "meta.json").write_text("mine")
+    assert not f.kept_existing and (final / "meta.json").read_text() == "mine" and not stale.exists()
+    with atomic_folder(final, tmp_name=stale.name, policy="keep_complete", complete=complete) as f:
+        (f.tmp / "meta.json").write_text("the loser's")
+    assert f.kept_existing and (final / "meta.json").read_text() == "mine", "the first complete folder won"
+    assert not stale.exists()
+    half = tmp_path / "000002"
+    half.mkdir()
+    (half / "im0.png").write_text("half a sample")
+    with pytest.raises(FolderExistsError):
+        with atomic_folder(half, tmp_name=".tmp-000002-77", policy="keep_complete", complete=complete) as f:
+            (f.tmp / "meta.json").write_text("x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["000001", "000002"], "nothing left behind"
+    with pytest.raises(RuntimeError):
+        with atomic_folder(tmp_path / "x", policy="refuse") as f:
+            raise RuntimeError("a failure half-way")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["000001", "000002"]
+
+
+def test_atomic_output_dir_replaces_only_its_own_commands_output(tmp_path) -> None:
+    from synth.errors import ConfigError
+    from synth.io.atomic import atomic_output_dir
+
+    out = tmp_path / "a" / "b" / "out"
+    with atomic_output_dir(out, command="stats") as tmp:
+        (tmp / "x.txt").write_text("1")
+    assert json.loads((out / ".synth-output.json").read_text())["command"] == "stats"
+    with atomic_output_dir(out, command="stats") as tmp:  # its own: replaced whole
+        (tmp / "y.txt").write_text("2")
+    assert sorted(p.name for p in out.iterdir()) == [".synth-output.json", "y.txt"]
+    with pytest.raises(ConfigError, match="not an earlier output of synth pattern"):
+        with atomic_output_dir(out, command="pattern"):
+            pass
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    with pytest.raises(ConfigError, match="not empty"):
+        with atomic_output_dir(mine, command="stats"):
+            pass
+    deep = tmp_path / "new" / "deeper" / "out"
+    with pytest.raises(RuntimeError):
+        with atomic_output_dir(deep, command="stats") as tmp:
+            (tmp / "x").write_text("half")
+            raise RuntimeError("failed half-way")
+    assert not (tmp_path / "new").exists(), "the parents it made are removed with the temporary folder"
+
+
+def test_the_placement_rules(tmp_path) -> None:
+    from synth.errors import ConfigError
+    from synth.io.outputs import check_output_place
+
+    ds = tmp_path / "ds"
+    (ds / "samples" / "000000").mkdir(parents=True)
+    (ds / "dataset.json").write_text("{}")
+    (tmp_path / "c.yaml").write_text("seed: 1\n")
+    for out, inputs, needle in (
+        (ds, [("DATASET", ds)], "is the input DATASET"),
+        (tmp_path, [("DATASET", ds)], "contains the input DATASET"),
+        (ds / "x", [("DATASET", ds)], "lies inside the input DATASET"),
+        (tmp_path / "c.yaml", [("--config", tmp_path / "c.yaml")], "is the input --config"),
+        (ds / "samples" / "000000" / "x.ply", [], "lies inside the dataset"),
+        (ds, [], "is the dataset"),
+    ):
+        with pytest.raises(ConfigError, match=needle):
+            check_output_place(out, inputs)
+    check_output_place(ds / "preview", [("DATASET", ds)], allowed_in_dataset=("preview",))
+    check_output_place(ds, [], own_dataset=lambda root: True)  # generate --resume into its dataset
+    check_output_place(tmp_path / "elsewhere", [("DATASET", ds), ("--config", tmp_path / "c.yaml")])
+    link = tmp_path / "link"
+    link.symlink_to(ds)
+    with pytest.raises(ConfigError, match="is the input DATASET"):  # a link to the input is the input
+        check_output_place(link, [("DATASET", ds)])

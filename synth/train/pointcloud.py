@@ -102,18 +102,20 @@ def is_synth_colormap(path: Path) -> bool:
 
 def robust_upper(values: np.ndarray) -> float:
     """Top of a colour scale of non-negative errors that outliers do not set: the median plus
-    four robust standard deviations (1.4826 x the median absolute deviation), at most the 99th
-    percentile and at least a tenth of it (1.0 for no spread). A few wild matches then show
-    saturated instead of turning every other pixel dark."""
+    four robust standard deviations (1.4826 x the median absolute deviation, the standard
+    deviation of a normal distribution), at most the 99th percentile; 1.0 when every error is 0.
+    A few wild matches then show saturated instead of turning every other pixel dark.
+
+    >>> round(robust_upper(np.array([1.0, 1.0, 2.0, 1000.0])), 4)  # 1.5 + 4 * 1.4826 * 0.5
+    4.4652
+    """
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return 1.0
     med = float(np.median(v))
     mad = float(np.median(np.abs(v - med)))
-    p99 = float(np.percentile(v, 99))
-    hi = min(med + 4.0 * 1.4826 * mad, p99)
-    hi = max(hi, 0.1 * p99)
+    hi = min(med + 4.0 * 1.4826 * mad, float(np.percentile(v, 99)))
     return hi if hi > 0 else 1.0
 
 
