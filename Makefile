@@ -51,6 +51,7 @@ demo: setup
 	$(VENV)/bin/synth generate --config render_configs/default.yaml --num $(DEMO_NUM) --out out/demo
 
 test: setup
+	$(VENV)/bin/ruff check synth tests
 	$(PY) -m pytest -q
 
 bench: setup

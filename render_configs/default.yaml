@@ -152,12 +152,6 @@ scene:
   # default keeps the ambient at roughly 3-30 % of the projector's irradiance on the back wall, as
   # in a dimmed lab; raise it to study ambient robustness
   ambient_radiance_range_w_m2_sr_nm: [2.0e-05, 0.0002]
-  # right camera at (baseline_m, 0, 0)
-  baseline_m: 0.165
-  # tan of horizontal half-FOV
-  tan_half_fov_x: 0.46875
-  # tan of vertical half-FOV
-  tan_half_fov_y: 0.29296875
   # objects stay inside (1 - margin) of the half-FOVs
   frustum_margin: 0.08
   # wall/floor size relative to what just fills the views
@@ -210,18 +204,6 @@ scene:
   ambient_reference_z_m: 1.0
   # ambient setup -> weight (keys of synth.scene.lights.AMBIENT_SETUPS)
   ambient_setups: {constant: 2.0, window: 1.0, area: 1.0, spot: 1.0}
-  # from the rig: P_k
-  projector_power_w: [0.35, 0.45, 0.3]
-  # from the rig: A_1m
-  projector_image_area_1m_m2: 0.390625
-  # from the rig
-  projector_centre_m: [0.0825, 0.0, 0.0]
-  # from the pattern: a_k
-  pattern_mean_drive: [0.5, 0.5, 0.5]
-  # from the rig: the QE table the ambient ratio is weighted by
-  camera_qe: camera_qe_imx249_approx
-  # from the rig: the primaries' SPD table
-  projector_spds: projector_led_approx
 render:
   # samples per pixel, projector pass (per render)
   projector_spp: 16
@@ -315,6 +297,15 @@ camera:
     prnu_pct: 0.5
     # Dark-signal non-uniformity (offset), e- rms.
     dsnu_e: 1.0
+    # Row fixed-pattern noise: one offset per sensor row, e- rms (a CMOS sensor's row drivers;
+    # EMVA 1288 4.0 splits the DSNU into its row, column and pixel parts, and the spectrogram
+    # shows it at zero horizontal frequency). A fixed pattern of the serial, like DSNU; 0 = none
+    # (the default, so earlier datasets keep their bytes; Pregius-class sensors report a few
+    # tenths of an e-).
+    row_noise_e: 0.0
+    # Column fixed-pattern noise: one offset per sensor column, e- rms (column amplifier/ADC
+    # mismatch). A fixed pattern of the serial; 0 = none (the default).
+    column_noise_e: 0.0
     # System gain K, DN/e-.
     gain_dn_per_e: 0.12589506172839507
     # Black level (offset) added before quantisation, DN.

@@ -3,7 +3,7 @@ seed: 0
 shapes:
 - name: wall
   kind: rectangle
-  params: {width_m: 2.297637, height_m: 1.30196}
+  params: {width_m: 2.297859, height_m: 1.302099}
   to_world:
   - [1.0, 0.0, 0.0, 0.0825]
   - [0.0, 1.0, 0.0, 0.0]
@@ -284,7 +284,7 @@ shapes:
 ambient:
   kind: constant
   illuminant: LED-B3
-  radiance_w_m2_sr_nm: 5.10937118e-05
+  radiance_w_m2_sr_nm: 5.10927788e-05
   lights:
   - kind: window
     azimuth_deg: -43.826
@@ -292,7 +292,7 @@ ambient:
     distance_m: 20.0
     width_m: 8.303326
     height_m: 11.108538
-    radiance_w_m2_sr_nm: 0.00665953472
+    radiance_w_m2_sr_nm: 0.0066594131
     position_m: [0.0, -1.0, 0.5]
     target_m: [0.0, 0.0, 1.0]
     intensity_w_sr_nm: 0.0

@@ -9,22 +9,28 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-from synth.config_base import StrictModel, validation_error_to_config_error
+from synth.camera.config import IspConfig, PpnConfig, SensorConfig
+from synth.config_base import (
+    DATASET,
+    POST_RENDER,
+    RENDER,
+    ActsAt,
+    Acts,
+    RegistryName,
+    StrictModel,
+    render_fingerprint,
+    validation_error_to_config_error,
+)
 from synth.errors import ConfigError, InputFileError
-from synth.camera.isp import IspConfig
-from synth.rig.pattern import PatternConfig
-from synth.camera.pipeline import CameraSetup
-from synth.camera.ppn import PpnConfig
-from synth.render.passes import RenderConfig
-from synth.rig.geometry import RigConfig, StereoRig
-from synth.scene.sampler import SceneSamplerConfig
-from synth.camera.sensor import SensorConfig
+from synth.render.config import RenderConfig
+from synth.rig.config import PatternConfig, RigConfig
 from synth.rig.lens import CameraOpticsConfig
+from synth.scene.config import RIG_VIEW_KEYS, SceneSamplerConfig
 
 SCHEMA_VERSION = 1
 
@@ -34,8 +40,8 @@ class CameraPipelineConfig(StrictModel):
     sensor mismatch between the two cameras is a domain shift worth studying); when None, the right
     camera copies the left one, the sensor with ``serial + 1`` (its own fixed-pattern noise)."""
 
-    sensor: SensorConfig = SensorConfig()
-    isp: IspConfig = IspConfig()
+    sensor: SensorConfig = Field(default_factory=SensorConfig)
+    isp: IspConfig = Field(default_factory=IspConfig)
     sensor_right: SensorConfig | None = None
     isp_right: IspConfig | None = None
     wb_illuminant: str = Field(
@@ -52,7 +58,7 @@ class CameraPipelineConfig(StrictModel):
         return self.sensor, right
 
     optics: CameraOpticsConfig = Field(
-        CameraOpticsConfig(), description="the lens (synth.rig.lens): model pinhole|thinlens, f_number, "
+        default_factory=CameraOpticsConfig, description="the lens (synth.rig.lens): model pinhole|thinlens, f_number, "
         "focus_distance_m, blur, chromatic aberration, vignetting, distortion, rectification_error")
     optics_right: CameraOpticsConfig | None = Field(None, description="the right camera's lens; None = the left's")
 
@@ -62,70 +68,50 @@ class CameraPipelineConfig(StrictModel):
     def lenses(self) -> tuple[CameraOpticsConfig, CameraOpticsConfig]:
         return self.optics, self.optics_right if self.optics_right is not None else self.optics
 
-    def setups(self, rig: StereoRig, rig_cfg: RigConfig) -> tuple[CameraSetup, CameraSetup]:
-        """What the camera stages of each camera need (:class:`synth.camera.pipeline.CameraSetup`):
-        lens, sensor, ISP, the rig's QE table and the projector's post-render parts."""
-        sensors, isps, lenses = self.sensors(), self.isps(), self.lenses()
-        proj = rig_cfg.projector
-        return tuple(CameraSetup(rig.cameras[i], lenses[i], sensors[i], isps[i], rig_cfg.camera_qe,  # type: ignore[return-value]
-                                 tuple(proj.response.gain), proj.sequence)
-                     for i in range(2))
-
 
 class ExportConfig(StrictModel):
-    """What goes into each sample folder besides the Middlebury-style core files."""
+    """What goes into each sample folder besides the Middlebury-style core files. It shapes the
+    dataset (fixed once it is generated), except which image files a sweep variant writes."""
 
     write_linear_passes: bool = Field(True, description="proj{0,1}.exr / amb{0,1}.exr for re-processing (sweeps)")
     write_projector_primaries: bool = Field(
         True, description="store the projector pass split by primary (layers primary_r, primary_g of proj*.exr), "
         "so that sweeps can vary the DLP colour sequence and the per-primary gains")
-    primary_split: str = Field(
+    primary_split: RegistryName("synth.io.passes:PRIMARY_SPLITS") = Field(
         "shares", description="how proj*.exr stores the split by primary (synth.io.passes.PRIMARY_SPLITS): "
         "'shares' (two one-channel layers, each primary's light summed over the camera channels; a channel's "
         "light is split in proportion, exact where the reflectance is constant across each LED line, and the "
         "split always sums to the pass: 5 channels instead of 9) or 'channels' (two RGB layers, exact)")
-    pass_encoding: str = Field(
+    pass_encoding: RegistryName("synth.io.passes:PASS_ENCODINGS") = Field(
         "half", description="how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 "
         "with an exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are "
         "developed from the stored precision either way, so sweeps reproduce them bit for bit")
     write_normals: bool = Field(True, description="normal{0,1}.exr")
-    write_raw: bool = Field(True, description="raw{0,1}.png, the 16-bit Bayer mosaic")
-    write_ppn: bool = Field(True, description="ppn{0,1}.png/.exr, the phase pre-normalized images")
-    ppn_exr_precision: Literal["half", "float32"] = Field(
+    write_raw: Annotated[bool, POST_RENDER] = Field(True, description="raw{0,1}.png, the 16-bit Bayer mosaic")
+    write_ppn: Annotated[bool, POST_RENDER] = Field(True, description="ppn{0,1}.png/.exr, the phase pre-normalized images")
+    ppn_exr_precision: Annotated[Literal["half", "float32"], POST_RENDER] = Field(
         "half", description="precision of ppn{0,1}.exr: 'half' (float16: the phase to 2^-9 rad = 0.002 rad near "
         "±π, 15x below the sensor's phase noise; a third of the bytes) or 'float32'")
     split_ratios: tuple[int, int, int] = Field((6, 2, 2), description="train:val:test, per block of their sum")
 
-    @field_validator("pass_encoding")
-    @classmethod
-    def _known_encoding(cls, v: str) -> str:
-        from synth.io.passes import PASS_ENCODINGS
-
-        PASS_ENCODINGS.get_method(v, key="pass_encoding")
-        return v
-
-    @field_validator("primary_split")
-    @classmethod
-    def _known_split(cls, v: str) -> str:
-        from synth.io.passes import PRIMARY_SPLITS
-
-        PRIMARY_SPLITS.get_method(v, key="primary_split")
-        return v
     ndisp_multiple: int = Field(16, ge=1, le=256, description="calib.txt ndisp is rounded up to a multiple of this")
 
 
 class GenerateConfig(StrictModel):
     """Everything ``synth generate`` needs. Sample ``i`` is fully determined by (config, seed, i)."""
 
-    schema_version: int = Field(SCHEMA_VERSION, description="config schema version")
-    seed: int = Field(0, ge=0, le=2**63 - 1, description="dataset seed")
-    rig: RigConfig = RigConfig()
-    pattern: PatternConfig = PatternConfig()
-    scene: SceneSamplerConfig = SceneSamplerConfig()
-    render: RenderConfig = RenderConfig()
-    camera: CameraPipelineConfig = CameraPipelineConfig()
-    ppn: PpnConfig = PpnConfig()
-    export: ExportConfig = ExportConfig()
+    schema_version: Annotated[int, ActsAt(Acts.DATASET, reason="the schema version is not a parameter")] = Field(
+        SCHEMA_VERSION, description="config schema version")
+    seed: Annotated[int, ActsAt(Acts.RENDER, reason="the seed picks the scenes and the noise; render a new dataset "
+                                                    "with `synth generate --seed ...`")] = Field(
+        0, ge=0, le=2**63 - 1, description="dataset seed")
+    rig: Annotated[RigConfig, RENDER] = Field(default_factory=RigConfig)
+    pattern: Annotated[PatternConfig, RENDER] = Field(default_factory=PatternConfig)
+    scene: Annotated[SceneSamplerConfig, RENDER] = Field(default_factory=SceneSamplerConfig)
+    render: Annotated[RenderConfig, RENDER] = Field(default_factory=RenderConfig)
+    camera: Annotated[CameraPipelineConfig, POST_RENDER] = Field(default_factory=CameraPipelineConfig)
+    ppn: Annotated[PpnConfig, POST_RENDER] = Field(default_factory=PpnConfig)
+    export: Annotated[ExportConfig, DATASET] = Field(default_factory=ExportConfig)
 
     @model_validator(mode="after")
     def _check_consistency(self) -> "GenerateConfig":
@@ -139,20 +125,10 @@ class GenerateConfig(StrictModel):
         return self
 
     def render_fingerprint(self) -> dict[str, Any]:
-        """What the rendered passes depend on, as plain data; a sweep (which reuses the passes)
-        refuses any variant that changes it: the seed, the rig (projector included), the pattern,
-        the scene sampler, the render settings, and each camera's thin-lens render (aperture and
-        focus: defocus is rendered; nothing for a pinhole lens, whose optics are all applied
-        after the render)."""
-        d = config_to_dict(self)
-        out: dict[str, Any] = {k: d[k] for k in ("seed", "rig", "pattern", "scene", "render")}
-        # the projector's per-primary gains and colour sequence scale the stored per-primary passes
-        out["rig"]["projector"] = {k: v for k, v in out["rig"]["projector"].items() if k != "sequence"}
-        out["rig"]["projector"]["response"] = {k: v for k, v in out["rig"]["projector"]["response"].items() if k != "gain"}
-        for name, lens in zip(("camera.optics", "camera.optics_right"), self.camera.lenses()):
-            out[name] = {"thin_lens": True, "f_number": lens.f_number, "focus_distance_m": lens.focus_distance_m} \
-                if lens.renders_defocus else {"thin_lens": False}
-        return out
+        """What the rendered passes depend on (:func:`synth.config_base.render_fingerprint`: every
+        field marked as acting at render time); a sweep, which reuses the passes, refuses a variant
+        that changes it."""
+        return render_fingerprint(self)
 
 
 # --------------------------------------------------------------------------------------------
@@ -201,14 +177,30 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
     return out
 
 
+def shipped_presets() -> list[str]:
+    """The names of the shipped presets (``render_configs/*.yaml``)."""
+    from synth.data import data_dir
+
+    return sorted(q.name for q in data_dir("render_configs").glob("*.yaml"))
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """The mapping in a config file (:class:`~synth.errors.InputFileError` naming the file when it
-    is missing, a folder, not UTF-8, empty or not YAML; an empty mapping ``{}`` means defaults)."""
+    is missing, a folder, not UTF-8, empty or not YAML; an empty mapping ``{}`` means defaults).
+    A path that does not exist but names a shipped preset (``paper``, ``paper.yaml``,
+    ``render_configs/paper.yaml``) reads that preset, so an installed synth finds its presets from
+    any folder."""
     from synth.io.text import read_yaml_file
 
     p = Path(path)
     if not p.exists():
-        raise InputFileError(f"cannot read config {str(p)!r}: no such file")
+        from synth.data import preset_path
+
+        preset = preset_path(p)
+        if preset is None:
+            raise InputFileError(f"cannot read config {str(p)!r}: no such file (the shipped presets, usable by name: "
+                                 f"{', '.join(shipped_presets())})")
+        p = preset
     data = read_yaml_file(p, "config YAML")
     if data is None:
         raise InputFileError(f"{p}: empty config file (write `{{}}` in it for the built-in defaults)")
@@ -219,11 +211,12 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 #: Keys of earlier schemas and where they are now (the error message says so).
 MOVED_KEYS: dict[str, str] = {
-    f"camera.{s}.{old}": new
-    for s in ("sensor", "sensor_right")
-    for old, new in (("f_number", "camera.optics.f_number (the lens; optics_right for the right camera)"),
-                     ("lens_transmittance", "camera.optics.transmittance"),
-                     ("pixel_pitch_um", "rig.camera.pixel_pitch_um (the sensor's native pitch)"))
+    **{f"camera.{s}.{old}": new
+       for s in ("sensor", "sensor_right")
+       for old, new in (("f_number", "camera.optics.f_number (the lens; optics_right for the right camera)"),
+                        ("lens_transmittance", "camera.optics.transmittance"),
+                        ("pixel_pitch_um", "rig.camera.pixel_pitch_um (the sensor's native pitch)"))},
+    **{f"scene.{k}": f"{home} (the scene sampler reads it from the rig)" for k, home in RIG_VIEW_KEYS.items()},
 }
 
 
@@ -236,23 +229,72 @@ def config_from_dict(data: Mapping[str, Any], source: str = "") -> GenerateConfi
         raise ConfigError(f"{source}: {exc}" if source else str(exc)) from None
 
 
-def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> GenerateConfig:
-    """Read, override and validate a config (``None`` = all defaults). An error that the file
-    alone has names the file; one that only the overrides bring names the ``--set`` values."""
+def read_overlay(path: str | Path) -> dict[str, Any]:
+    """A config overlay file (``--set-file``): a YAML mapping of config keys to values, as nested
+    sections or dotted key paths (``rig.projector.response.gamma: 2.3``), returned nested. The
+    values of ``synth fit``'s ``fitted.yaml`` are such an overlay."""
+    from synth.io.text import read_yaml_file
+
+    p = Path(path)
+    data = read_yaml_file(p, "config overlay YAML")
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: a config overlay is a mapping of config keys to values, got {type(data).__name__}")
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        parts = [q for q in str(key).split(".") if q]
+        if not parts:
+            raise ConfigError(f"{p}: empty key")
+        merge_into(out, nest(parts, value), f"{p}: {key}")
+    return out
+
+
+def nest(parts: Sequence[str], value: Any) -> dict[str, Any]:
+    """``["a", "b"], 1`` -> ``{"a": {"b": 1}}``."""
+    out: Any = value
+    for q in reversed(parts):
+        out = {q: out}
+    return out
+
+
+def merge_into(base: dict[str, Any], overlay: Mapping[str, Any], label: str = "overlay") -> dict[str, Any]:
+    """Deep-merge ``overlay`` into ``base`` (in place; sections merge, any other value replaces)."""
+    for k, v in overlay.items():
+        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
+            merge_into(base[k], v, label)
+        elif isinstance(v, Mapping):
+            base[k] = merge_into({}, v, label)
+        else:
+            base[k] = v
+    return base
+
+
+def load_config(path: str | Path | None, overrides: Sequence[str] = (), set_files: Sequence[str | Path] = ()
+                ) -> GenerateConfig:
+    """Read, overlay, override and validate a config (``None`` = all defaults): the file, then
+    each ``--set-file`` overlay in order (:func:`read_overlay`), then each ``--set``. An error
+    that the file alone has names the file; one that only the overlays or overrides bring names
+    them."""
     data = read_yaml(path) if path is not None else {}
     source = str(path) if path is not None else "<defaults>"
-    if not overrides:
+    if not overrides and not set_files:
         return config_from_dict(data, source)
-    merged = apply_overrides(data, overrides)
+    merged = yaml.safe_load(yaml.safe_dump(data))  # deep copy of plain data
+    for f in set_files:
+        merge_into(merged, read_overlay(f))
+    merged = apply_overrides(merged, overrides)
     try:
         return config_from_dict(merged, "")
     except ConfigError as exc:
         config_from_dict(data, source)  # the file's own error first, if it has one
         text = str(exc)
         keys = [o.split("=", 1)[0].strip() for o in overrides]
-        named = [o for o, k in zip(overrides, keys) if k and k in text] or list(overrides)
+        named = [f"--set {o}" for o, k in zip(overrides, keys) if k and k in text]
+        if not named:
+            named = [f"--set-file {f}" for f in set_files] + [f"--set {o}" for o in overrides]
         over = f" (over {source})" if path is not None else ""
-        raise ConfigError(f"{', '.join(f'--set {o}' for o in named)}{over}: {text}") from None
+        raise ConfigError(f"{', '.join(named)}{over}: {text}") from None
 
 
 def config_to_dict(cfg: StrictModel) -> dict[str, Any]:

@@ -31,7 +31,7 @@ from synth.render.ground_truth import GroundTruthCheck, check_left_disparity
 from synth.render.passes import RenderedSample, render_sample
 from synth.rig.geometry import StereoRig, build_rig
 from synth.rig.pattern import Pattern, make_pattern
-from synth.scene.sampler import SceneSamplerConfig
+from synth.scene.config import SceneRig
 from synth.scene.spec import SceneSpec
 
 __all__ = ["GenerationContext", "camera_setups", "context_for", "render_and_develop"]
@@ -120,22 +120,12 @@ class GenerationContext:
     def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
         return camera_setups(self.cfg, self.rig)
 
-    def scene_sampler_config(self) -> SceneSamplerConfig:
-        """The scene sampler, with its rig-derived fields taken from the rig (never set twice)."""
-        left = self.rig.left
-        return self.cfg.scene.model_copy(
-            update={
-                "baseline_m": self.rig.baseline_m,
-                "tan_half_fov_x": 0.5 * left.width_px / left.fx_px,
-                "tan_half_fov_y": 0.5 * left.height_px / left.fy_px,
-                "projector_power_w": tuple(self.rig.projector.power_w),
-                "projector_image_area_1m_m2": self.rig.projector.image_plane_area_m2,
-                "projector_centre_m": tuple(self.rig.projector.centre_m),
-                "pattern_mean_drive": tuple(float(x) for x in self.pattern.rgb.mean(axis=(0, 1))),
-                "camera_qe": self.cfg.rig.camera_qe,
-                "projector_spds": self.cfg.rig.projector.spds,
-            }
-        )
+    @functools.cached_property
+    def scene_rig(self) -> SceneRig:
+        """The scene sampler's view of this rig and pattern (:class:`synth.scene.config.SceneRig`):
+        ``sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)``."""
+        return SceneRig.from_rig(self.rig, tuple(self.pattern.rgb.mean(axis=(0, 1))), self.cfg.rig.camera_qe,
+                                 self.cfg.rig.projector.spds)
 
 
 _CONTEXTS: dict[str, GenerationContext] = {}

@@ -19,8 +19,10 @@ import cv2
 import numpy as np
 import pytest
 
-from synth.render.passes import RenderConfig, render_sample
-from synth.rig.geometry import RigConfig, build_rig
+from synth.render.passes import render_sample
+from synth.render.config import RenderConfig
+from synth.rig.geometry import build_rig
+from synth.rig.config import RigConfig
 from synth.scene.analytic import plane_scene, translation_matrix
 from synth.scene.spec import MaterialSpec, ShapeSpec, SpectrumSpec
 

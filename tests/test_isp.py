@@ -9,19 +9,10 @@ from pydantic import ValidationError
 
 from synth.rig import spectra
 from synth.errors import ConfigError
-from synth.camera.isp import (
-    CCMS,
-    DEMOSAICERS,
-    OPENCV_BAYER_CODES,
-    TONE_CURVES,
-    IspConfig,
-    fit_ccm,
-    illuminant_wb_gains,
-    linear_to_u8,
-    process_raw,
-    u8_to_linear,
-)
-from synth.camera.sensor import BAYER_LAYOUTS, SensorConfig, bayer_mosaic, electrons_to_dn
+from synth.camera.isp import CCMS, DEMOSAICERS, OPENCV_BAYER_CODES, TONE_CURVES, fit_ccm, illuminant_wb_gains, linear_to_u8, process_raw, u8_to_linear
+from synth.camera.config import IspConfig
+from synth.camera.sensor import BAYER_LAYOUTS, bayer_mosaic, electrons_to_dn
+from synth.camera.config import SensorConfig
 
 FLAT = np.array([0.7, 0.4, 0.2])  # distinct channels: any R/G/B mix-up shows
 

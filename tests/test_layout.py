@@ -35,14 +35,17 @@ ALLOWED: dict[str, set[str]] = {
     "cli": {"commands", "cli"},
 }
 #: Modules any stage may import (they import nothing but each other).
-BASE = {"synth", "errors", "registry", "config_base", "limits", "io"}
+BASE = {"synth", "errors", "registry", "config_base", "limits", "io", "data"}
+#: The typed configs of the stages: what synth/config.py may import (plain data, no implementation).
+STAGE_CONFIG_MODULES = {"synth.rig.config", "synth.rig.lens", "synth.scene.config", "synth.render.config",
+                        "synth.camera.config"}
 
 #: The tree the layout issue asks for (package -> modules that must exist).
 TREE = {
-    "rig": {"geometry", "pattern", "spectra"},
-    "scene": {"spec", "sampler", "layouts", "families", "materials", "textures", "lights", "meshes", "stats"},
-    "render": {"backend", "compile", "passes", "ground_truth"},
-    "camera": {"sensor", "isp", "ppn", "pipeline"},
+    "rig": {"config", "lens", "geometry", "pattern", "projector", "spectra"},
+    "scene": {"config", "spec", "sampler", "layouts", "families", "materials", "textures", "lights", "meshes", "stats"},
+    "render": {"config", "backend", "compile", "passes", "ground_truth"},
+    "camera": {"config", "sensor", "isp", "ppn", "optics", "pipeline"},
     "dataset": {"writer", "sweep", "executors"},
     "studies": {"graycode"},
 }
@@ -191,3 +194,74 @@ def test_stage_packages_hold_their_modules(package):
 def test_no_shim_at_the_old_paths(old):
     assert not (SYNTH / f"{old}.py").exists()
     assert importlib.util.find_spec(f"synth.{old}") is None
+
+
+def test_config_imports_only_the_stages_configs():
+    """synth/config.py composes the stages' typed configs and imports no stage implementation."""
+    deps = import_graph()["synth.config"]
+    stage_deps = {d for d in deps if stage_of(d) not in BASE}
+    assert stage_deps <= STAGE_CONFIG_MODULES, sorted(stage_deps - STAGE_CONFIG_MODULES)
+
+
+def test_importing_the_config_imports_no_implementation():
+    """At run time: importing synth.config (every config class defined, with its defaults as
+    factories) imports none of the stages' implementations, and neither Mitsuba, colour-science,
+    torch, trimesh nor OpenCV: the registries a config names are imported when a value is
+    validated, by the command that loads a config."""
+    import subprocess
+    import sys
+
+    code = ("import sys, synth.config as c; "
+            "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('synth', 'mitsuba', 'drjit', 'colour', 'torch', 'trimesh', 'cv2', 'scipy'))))")
+    loaded = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                cwd=SYNTH.parent).stdout.split())
+    heavy = {m for m in loaded if m.split(".")[0] in ("mitsuba", "drjit", "colour", "torch", "trimesh", "cv2")}
+    assert not heavy, sorted(heavy)
+    implementations = {"synth.camera.sensor", "synth.camera.isp", "synth.camera.ppn", "synth.camera.optics",
+                       "synth.camera.pipeline", "synth.render.passes", "synth.render.compile", "synth.scene.sampler",
+                       "synth.scene.meshes", "synth.scene.layouts", "synth.rig.projector", "synth.rig.pattern",
+                       "synth.dataset.writer", "synth.pipeline"}
+    assert not loaded & implementations, sorted(loaded & implementations)
+
+
+def _cli_imports(path: Path) -> list[str]:
+    """Every way ``path`` reaches ``synth.cli``: import statements, and calls of
+    ``importlib.import_module``/``__import__``/``runpy.run_module``/``find_spec`` with a name
+    that starts with ``synth.cli``."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            names = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Call):
+            fn = node.func
+            fname = fn.attr if isinstance(fn, ast.Attribute) else fn.id if isinstance(fn, ast.Name) else ""
+            if fname in ("import_module", "__import__", "run_module", "find_spec") and node.args:
+                arg = node.args[0]
+                if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+                    names = [arg.value]
+        found += [f"{path.name}:{node.lineno}: {n}" for n in names if n == "synth.cli" or n.startswith("synth.cli.")]
+    return found
+
+
+def test_no_module_re_enters_the_cli():
+    """Only synth/cli.py and synth/commands/ may import synth.cli (library code calls library
+    functions: generate_dataset, sweep_dataset, export_sceneflow, ...), by any means."""
+    bad = []
+    for path in sorted(SYNTH.rglob("*.py")):
+        rel = path.relative_to(SYNTH)
+        if rel.parts[0] == "commands" or rel == Path("cli.py"):
+            continue
+        bad += _cli_imports(path)
+    assert bad == [], bad
+
+
+def test_cli_import_finder_sees_every_form(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("import synth.cli\nfrom synth.cli import main\nfrom synth import cli\n"
+                 "import importlib\nimportlib.import_module('synth.cli')\n__import__('synth.cli')\n")
+    lines = {int(x.split(":")[1]) for x in _cli_imports(f)}
+    assert lines == {1, 2, 3, 5, 6}

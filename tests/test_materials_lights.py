@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from synth.scene.layouts import reference_point, sample_ambient
-from synth.render.passes import RenderConfig, render_sample
-from synth.rig.geometry import RigConfig, build_rig
+from synth.render.passes import render_sample
+from synth.render.config import RenderConfig
+from synth.rig.geometry import build_rig
+from synth.rig.config import RigConfig
 from synth.scene.analytic import plane_scene
-from synth.scene.sampler import SceneSamplerConfig, sample_scene
+from synth.scene.sampler import sample_scene
+from synth.scene.config import SceneRig, SceneSamplerConfig
 from synth.scene.spec import MaterialSpec, SpectrumSpec, TextureSpec, load_scene, save_scene
-from synth.rig.spectra import illuminant_sd
 
 pytestmark = pytest.mark.render
 H_J_S, C_M_S = 6.62607015e-34, 299792458.0
@@ -47,16 +49,14 @@ def test_ambient_ratio_on_white_plane(rig, spectral_inputs, setup, ratio, illumi
     is the configured ratio whatever the illuminant (synth.scene.lights), and the projector's
     irradiance is the closed form Σ P_k a / (A_1m z²)."""
     cfg = SceneSamplerConfig(ambient_setups={setup: 1.0}, ambient_ratio_range=(ratio, ratio),
-                             ambient_illuminants=[illuminant], pattern_mean_drive=(A_DRIVE,) * 3,
-                             projector_power_w=rig.projector.power_w,
-                             projector_image_area_1m_m2=rig.projector.image_plane_area_m2,
-                             projector_centre_m=rig.projector.centre_m)
-    amb = sample_ambient(cfg, np.random.default_rng(3))
+                             ambient_illuminants=[illuminant])
+    view = SceneRig.from_rig(rig, (A_DRIVE,) * 3, "camera_qe_imx249_approx", "projector_led_approx")
+    amb = sample_ambient(cfg, view, np.random.default_rng(3))
     assert amb.ratio_to_projector == pytest.approx(ratio) and (setup == "constant") == (not amb.lights)
     spec = plane_scene(1.0).model_copy(update={"ambient": amb})
     pattern = np.full((PROJ_H, PROJ_W, 3), A_DRIVE, np.float32)
     r = render_sample(spec, rig, pattern, spectral_inputs, RenderConfig(projector_spp=4, ambient_spp=64), seed=2)
-    ref = reference_point(cfg)
+    ref = reference_point(cfg, view)
     u, v = np.rint(rig.left.project(ref[None])[0]).astype(int)
     w, wl = _weights(spectral_inputs), spectral_inputs.wavelength_nm
     pk = np.asarray(rig.projector.power_w)

@@ -22,11 +22,14 @@ from synthtest import run_synth, tiny_config
 from synth.camera import optics as opt
 from synth.camera.isp import ProjectorWhite, illuminant_wb_gains
 from synth.camera.pipeline import CameraSetup, develop_camera
-from synth.camera.ppn import PpnConfig, ppn
-from synth.camera.sensor import SensorConfig, pixel_etendue_m2_sr, simulate_raw
+from synth.camera.ppn import ppn
+from synth.camera.config import PpnConfig
+from synth.camera.sensor import pixel_etendue_m2_sr, simulate_raw
+from synth.camera.config import SensorConfig
 from synth.config import config_from_dict, load_config
 from synth.errors import ConfigError
-from synth.rig.geometry import RigConfig, build_rig
+from synth.rig.geometry import build_rig
+from synth.rig.config import RigConfig
 from synth.rig.lens import (
     CameraOpticsConfig,
     aperture_radius_m,
@@ -110,8 +113,10 @@ FRINGE_PERIOD_PX = 8.0
 
 @pytest.fixture(scope="module")
 def defocus_renders(spectral_inputs):
-    from synth.render.passes import RenderConfig, render_sample
-    from synth.rig.pattern import PatternConfig, make_pattern
+    from synth.render.passes import render_sample
+    from synth.render.config import RenderConfig
+    from synth.rig.pattern import make_pattern
+    from synth.rig.config import PatternConfig
     from synth.scene.analytic import plane_scene
 
     pattern = make_pattern(PatternConfig(**FRINGE))
@@ -281,8 +286,10 @@ def _flat_electrons(setup: CameraSetup, radiance: float = 1e17) -> np.ndarray:
 def test_white_plane_follows_cos4(spectral_inputs):
     """A white Lambertian plane under the constant ambient light (uniform radiance, rendered)
     through a lens with natural vignetting only: each pixel gets cos⁴θ of the axis."""
-    from synth.render.passes import RenderConfig, render_sample
-    from synth.rig.pattern import PatternConfig, make_pattern
+    from synth.render.passes import render_sample
+    from synth.render.config import RenderConfig
+    from synth.rig.pattern import make_pattern
+    from synth.rig.config import PatternConfig
     from synth.scene.analytic import plane_scene
 
     rig = rig_at(0.1)
@@ -504,7 +511,8 @@ def test_meta_records_the_optics_and_the_rectification_residual(optics_samples):
 def test_pinhole_model_adds_nothing_to_the_camera_stages():
     """The identity model: ``optics: {model: pinhole}`` develops a pass exactly as the sensor
     and ISP stages alone do (no optics call anywhere), bit for bit."""
-    from synth.camera.isp import IspConfig, process_raw
+    from synth.camera.isp import process_raw
+    from synth.camera.config import IspConfig
     from synth.camera.pipeline import temporal_noise_rng
     from synth.camera.ppn import ppn_to_u8
 

@@ -9,14 +9,8 @@ import pytest
 from pydantic import ValidationError
 
 from synth.errors import ConfigError
-from synth.rig.pattern import (
-    SCRAMBLE_METHODS,
-    PatternConfig,
-    make_pattern,
-    pattern_quality,
-    phase_to_rgb,
-    save_pattern,
-)
+from synth.rig.pattern import SCRAMBLE_METHODS, make_pattern, pattern_quality, phase_to_rgb, save_pattern
+from synth.rig.config import PatternConfig
 
 SMALL = dict(width_px=190, height_px=101, cell_px=3)  # not multiples of the cell: crop path
 

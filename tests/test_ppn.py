@@ -13,16 +13,8 @@ from pydantic import ValidationError
 from synth.cli import main
 from synth.errors import ConfigError
 from synth.camera.isp import linear_to_u8
-from synth.camera.ppn import (
-    ENCODINGS,
-    PHASE_DECODERS,
-    PpnConfig,
-    paper_to_standard_phase,
-    ppn,
-    ppn_to_u8,
-    rgb_to_modulation,
-    rgb_to_wrapped_phase,
-)
+from synth.camera.ppn import ENCODINGS, PHASE_DECODERS, paper_to_standard_phase, ppn, ppn_to_u8, rgb_to_modulation, rgb_to_wrapped_phase
+from synth.camera.config import PpnConfig
 
 SHIFTS = np.array([2 * np.pi / 3, 0.0, -2 * np.pi / 3])  # R, G, B
 

@@ -16,17 +16,13 @@ from synthtest import crosstalk_matrix, decode_phase, run_synth, tiny_config, wr
 
 from synth.config import config_from_dict
 from synth.errors import ConfigError
-from synth.rig.geometry import RigConfig, build_rig
-from synth.rig.pattern import PatternConfig, make_pattern, phase_to_rgb
-from synth.rig.projector import (
-    ProjectorOpticsConfig,
-    ProjectorResponseConfig,
-    ProjectorSequenceConfig,
-    drive_to_emission,
-    emission_to_drive,
-    load_response_lut,
-    sequence_gains,
-)
+from synth.rig.geometry import build_rig
+from synth.rig.config import RigConfig
+from synth.rig.pattern import make_pattern, phase_to_rgb
+from synth.rig.config import PatternConfig
+from synth.rig.projector import drive_to_emission, emission_to_drive, load_response_lut, sequence_gains
+from synth.rig.lens import ProjectorOpticsConfig
+from synth.rig.config import ProjectorResponseConfig, ProjectorSequenceConfig
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -187,7 +183,7 @@ def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs)
     recovered with M⁻¹ scales by its closed-form gain, and the decoded phase moves by the
     closed-form bias of unequal gains on a + b cos(φ + δ_k)."""
     from synth.camera.pipeline import develop_camera
-    from synth.camera.ppn import PpnConfig
+    from synth.camera.config import PpnConfig
     from synth.config import load_config
     from synth.pipeline import GenerationContext
     from synth.render.passes import render_sample
@@ -196,7 +192,7 @@ def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs)
     cell = 64
     seq = ProjectorSequenceConfig()
     t = 1.3 * seq.cycle_s  # 1.3 colour cycles: 30 % of a cycle more for some primaries
-    base = [f"rig.resolution_scale=0.2", f"pattern.cell_px={cell}", "camera.optics.model=pinhole",
+    base = ["rig.resolution_scale=0.2", f"pattern.cell_px={cell}", "camera.optics.model=pinhole",
             "rig.projector.optics.model=pinhole", "rig.projector.response.model=linear",
             "render.projector_spectral=exact", "render.projector_spp=4", "render.projector_max_depth=2",
             # 5.4 ms at this binning would saturate: the projector pass is scaled to < 60 % of the full well
@@ -250,7 +246,8 @@ def _disc(diameter_px: float, oversample: int = 16) -> np.ndarray:
 
 
 def _modulation(img: np.ndarray) -> float:
-    from synth.camera.ppn import PpnConfig, ppn
+    from synth.camera.ppn import ppn
+    from synth.camera.config import PpnConfig
 
     h, w, _ = img.shape
     return float(ppn(img.astype(np.float64), PpnConfig(min_modulation=0)).modulation[h // 4:3 * h // 4, w // 4:3 * w // 4].mean())

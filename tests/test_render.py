@@ -15,9 +15,12 @@ import numpy as np
 import pytest
 
 from synth.render.ground_truth import check_left_disparity
-from synth.rig.pattern import PatternConfig, make_pattern
-from synth.render.passes import RenderConfig, render_sample
-from synth.rig.geometry import RigConfig, build_rig
+from synth.rig.pattern import make_pattern
+from synth.rig.config import PatternConfig
+from synth.render.passes import render_sample
+from synth.render.config import RenderConfig
+from synth.rig.geometry import build_rig
+from synth.rig.config import RigConfig
 from synth.scene.analytic import plane_scene
 from synth.scene.spec import load_scene
 from synth.rig.spectra import illuminant_sd

@@ -10,7 +10,8 @@ from synth.scene import meshes
 from synth.errors import ConfigError
 from synth.scene.families import OBJECT_FAMILIES, family_params, sample_family_shape
 from synth.scene.layouts import LAYOUTS
-from synth.scene.sampler import SceneSamplerConfig, sample_scene
+from synth.scene.sampler import sample_scene
+from synth.scene.config import SceneSamplerConfig
 from synth.scene.spec import load_scene, save_scene, scene_to_yaml
 from synth.scene.stats import dataset_scene_specs, format_statistics, scene_statistics
 
@@ -179,7 +180,8 @@ def test_the_order_of_a_mapping_does_not_change_the_scene():
     hand-written YAML, a --set override or a re-read config.yaml may give them) draw the same
     scene from the same seed (found: a --set of an unrelated key reordered them and changed
     every sampled scene)."""
-    from synth.scene.sampler import SceneSamplerConfig, sample_scene
+    from synth.scene.sampler import sample_scene
+    from synth.scene.config import SceneSamplerConfig
 
     a = SceneSamplerConfig(object_families={"primitive": 3.0, "blob": 1.0, "thin": 1.0, "container": 1.0, "box_stack": 1.0},
                            ambient_setups={"constant": 2.0, "window": 1.0, "area": 1.0, "spot": 1.0})

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -11,7 +13,8 @@ import yaml
 from synth.scene import meshes
 from synth.errors import ConfigError
 from synth.scene.analytic import plane_scene, translation_matrix
-from synth.scene.sampler import SceneSamplerConfig, sample_scene, write_example_scenes
+from synth.scene.sampler import sample_scene, write_example_scenes
+from synth.scene.config import SceneSamplerConfig
 from synth.scene.spec import AmbientSpec, MaterialSpec, SceneSpec, ShapeSpec, SpectrumSpec, load_scene, save_scene, scene_from_dict, scene_to_yaml
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
@@ -319,3 +322,38 @@ def test_ambient_spectrum_scaled_at_560():
     amb = AmbientSpec(illuminant="A", radiance_w_m2_sr_nm=1e-3)
     wl, v = amb.spectrum()
     assert v[wl == 560][0] == pytest.approx(1e-3)
+
+
+@pytest.mark.parametrize("key, home", [("baseline_m", "rig.baseline_m"), ("pattern_mean_drive", "the pattern (pattern.a"),
+                                       ("projector_power_w", "rig.projector.power_w"), ("camera_qe", "rig.camera_qe"),
+                                       ("tan_half_fov_x", "rig.camera")])
+def test_rig_facts_set_in_the_scene_section_name_their_home(key, home):
+    """The sampler reads the rig's facts from the rig (a SceneRig view); a config that still sets
+    one under scene: is refused with the key and where it lives now, never silently overwritten."""
+    from synth.config import load_config
+    from synth.scene.config import RIG_VIEW_KEYS
+
+    assert key in RIG_VIEW_KEYS
+    with pytest.raises(ConfigError, match=rf"scene\.{key}: this key moved: use {re.escape(home)}"):
+        load_config(None, [f"scene.{key}=0.2"])
+
+
+def test_the_sampler_sees_the_rig_it_is_given():
+    """Objects stay inside both views of the rig the sampler is given: a narrower field of view
+    (a longer lens) keeps every object vertex inside the narrower frustum."""
+    from synth.rig.config import RigConfig
+    from synth.rig.geometry import build_rig
+    from synth.scene.config import SceneRig
+    from synth.scene.meshes import shape_to_world_mesh
+
+    rig = build_rig(RigConfig.model_validate({"camera": {"focal_length_mm": 25.0}}), 1280, 720)
+    view = SceneRig.from_rig(rig, (0.5, 0.5, 0.5), "camera_qe_imx249_approx", "projector_led_approx")
+    assert view.tan_half_fov_x == pytest.approx(0.5 * 1920 * 5.86e-3 / 25.0, rel=1e-9)
+    spec = sample_scene(CFG, 4, view)
+    for shape in spec.shapes:
+        if shape.role != "object":
+            continue
+        v = shape_to_world_mesh(shape).vertices
+        for cx in (0.0, rig.baseline_m):  # both cameras
+            assert np.all(np.abs(v[:, 0] - cx) <= view.tan_half_fov_x * v[:, 2] + 1e-9)
+        assert np.all(np.abs(v[:, 1]) <= view.tan_half_fov_y * v[:, 2] + 1e-9)

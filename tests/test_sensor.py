@@ -11,22 +11,10 @@ import pytest
 from pydantic import ValidationError
 
 from synth.errors import ConfigError
-from synth.camera.ppn import PpnConfig, ppn, rgb_to_wrapped_phase
-from synth.camera.sensor import (
-    BAYER_LAYOUTS,
-    SensorConfig,
-    apply_crosstalk,
-    apply_spatial_crosstalk,
-    bayer_channel_index,
-    bayer_mosaic,
-    crosstalk_matrix,
-    electrons_to_dn,
-    pixel_etendue_m2_sr,
-    exposure_for_fraction,
-    fixed_pattern_maps,
-    passes_to_electrons,
-    simulate_raw,
-)
+from synth.camera.ppn import ppn, rgb_to_wrapped_phase
+from synth.camera.config import PpnConfig
+from synth.camera.sensor import BAYER_LAYOUTS, apply_crosstalk, apply_spatial_crosstalk, bayer_channel_index, bayer_mosaic, crosstalk_matrix, electrons_to_dn, pixel_etendue_m2_sr, exposure_for_fraction, fixed_pattern_maps, passes_to_electrons, simulate_raw
+from synth.camera.config import SensorConfig
 
 #: A native 5.86 µm pixel behind an f/4 lens of transmittance 0.9 (the default lens's light collection).
 ETENDUE = pixel_etendue_m2_sr(5.86, 4.0, 0.9)
@@ -359,6 +347,53 @@ def test_fixed_patterns_follow_the_serial():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout.split()
     assert float(out[0]) == float(g1.sum()) and float(out[1]) == float(o1.sum())
+
+
+def test_row_and_column_noise_follow_the_emva_1288_decomposition():
+    """Row and column fixed-pattern noise, against the EMVA 1288 4.0 split of the non-uniformity
+    (section 8.3): averaged over L dark frames (temporal noise / L), the variance of the row means
+    is σ_row² + (σ_dsnu² + σ_t²/L + q)/W and that of the column means σ_col² + (σ_dsnu² + σ_t²/L + q)/H,
+    in e² with K = 1 DN/e- (q = 1/12, the quantisation). H = W = 1000 rows/columns: a sample
+    variance of 1000 values has a relative standard error of √(2/1000) = 4.5 %; 15 % is 3.3 of them
+    (measured: row -7.4 %, column -2.8 %). The offsets are fixed (the same in every frame of a
+    serial), another serial gives others, and both off leaves the raw frame bit for bit."""
+    sig_row, sig_col, sig_dsnu, sig_t, frames, n = 1.5, 0.8, 1.0, 2.0, 4, 1000
+    cfg = SensorConfig(dark_noise_e=sig_t, dsnu_e=sig_dsnu, prnu_pct=0.0, dark_current_e_per_s=0.0,
+                       gain_dn_per_e=1.0, black_level_dn=100.0, saturation_e=3000.0,
+                       row_noise_e=sig_row, column_noise_e=sig_col, serial="RC1")
+    zero = np.zeros((n, n), np.float32)
+    rng = np.random.default_rng(5)
+    mean = np.mean([electrons_to_dn(zero, cfg, rng).astype(np.float64) for _ in range(frames)], axis=0)
+    rest = (sig_dsnu**2 + sig_t**2 / frames + 1 / 12) / n
+    print(f"row var {mean.mean(axis=1).var(ddof=1):.4f} vs {sig_row**2 + rest:.4f}, "
+          f"column var {mean.mean(axis=0).var(ddof=1):.4f} vs {sig_col**2 + rest:.4f}")
+    assert mean.mean(axis=1).var(ddof=1) == pytest.approx(sig_row**2 + rest, rel=0.15)
+    assert mean.mean(axis=0).var(ddof=1) == pytest.approx(sig_col**2 + rest, rel=0.15)
+    # a fixed pattern: another frame (another temporal stream) has the same row/column profile
+    # within the temporal noise of the profile (σ_t/√W per row: 0.063 e-), another serial not
+    other = electrons_to_dn(zero, cfg, np.random.default_rng(6)).astype(np.float64)
+    assert np.corrcoef(other.mean(axis=1), mean.mean(axis=1))[0, 1] > 0.99
+    moved = electrons_to_dn(zero, cfg.model_copy(update={"serial": "RC2"}), rng).astype(np.float64)
+    assert abs(np.corrcoef(moved.mean(axis=1), mean.mean(axis=1))[0, 1]) < 0.15
+    # off: the earlier bytes (no draw from any stream moves)
+    off = cfg.model_copy(update={"row_noise_e": 0.0, "column_noise_e": 0.0})
+    base = SensorConfig(**{k: v for k, v in off.model_dump().items() if k not in ("row_noise_e", "column_noise_e")})
+    np.testing.assert_array_equal(electrons_to_dn(zero[:64, :64], off, np.random.default_rng(9)),
+                                  electrons_to_dn(zero[:64, :64], base, np.random.default_rng(9)))
+
+
+def test_row_and_column_noise_act_after_the_render_from_its_marker_alone():
+    """The new effect declares itself post-render on its field (by the camera section it sits
+    in); the sweep and the render fingerprint follow from that alone."""
+    from synth.config import GenerateConfig
+    from synth.dataset.sweep import check_key, sweepable_keys, variant_config
+
+    assert {"camera.sensor.row_noise_e", "camera.sensor.column_noise_e"} <= set(sweepable_keys())
+    check_key("sensor.row_noise_e")
+    base = GenerateConfig()
+    cfg, resolved = variant_config(base, {"sensor.row_noise_e": 0.4, "sensor.column_noise_e": 0.3})
+    assert cfg.render_fingerprint() == base.render_fingerprint()
+    assert resolved == {"camera.sensor.row_noise_e": 0.4, "camera.sensor.column_noise_e": 0.3}
 
 
 def test_fixed_pattern_identical_across_frames_in_raw():

@@ -31,7 +31,9 @@ def bench_graycode(tmp_dir: str | Path, scales: tuple[float, ...] = (SMALL_SCALE
     from synth.studies.graycode import GraycodeConfig, camera_configs, measure, simulate_graycode, write_result
     from synth.scene.spec import load_scene
 
-    scene = Path(scene) if scene is not None else Path(__file__).resolve().parents[2] / "scenes" / "plane_1m.yaml"
+    from synth.data import data_dir
+
+    scene = Path(scene) if scene is not None else data_dir("scenes") / "plane_1m.yaml"
     spec = load_scene(scene)
     out: dict[str, Any] = {"scene": str(scene), "scales": {}}
     for s in scales:

@@ -47,7 +47,8 @@ def _wrapped(x: np.ndarray) -> np.ndarray:
 
 
 def _decode(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from synth.camera.ppn import PpnConfig, ppn
+    from synth.camera.ppn import ppn
+    from synth.camera.config import PpnConfig
 
     r = ppn(np.asarray(rgb, dtype=np.float64), PpnConfig(min_modulation=0.0))
     return r.phase_rad.astype(np.float64), r.modulation.astype(np.float64)
@@ -138,7 +139,7 @@ def preset_noise(config: str | Path | None, scenes: int = 3, overrides: tuple[st
     rows = []
     for i in range(scenes):
         seed = sample_seed(cfg.seed, i)
-        rows.append(scene_noise(ctx, sample_scene(ctx.scene_sampler_config(), seed), seed, reference))
+        rows.append(scene_noise(ctx, sample_scene(ctx.cfg.scene, seed, ctx.scene_rig), seed, reference))
 
     def pooled(key: str, weight: str = "pixels") -> float:
         w = np.array([r[weight] for r in rows], dtype=np.float64)

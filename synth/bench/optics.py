@@ -40,7 +40,7 @@ def _context(config: str, overrides: list[str]):
     cfg = load_config(config, overrides)
     ctx = GenerationContext.build(cfg)
     seed = sample_seed(cfg.seed, 0)
-    return ctx, sample_scene(ctx.scene_sampler_config(), seed), seed
+    return ctx, sample_scene(ctx.cfg.scene, seed, ctx.scene_rig), seed
 
 
 #: camera-lens effects, each alone on an ideal thin lens (everything else off)

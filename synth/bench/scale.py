@@ -84,7 +84,7 @@ def ray_throughput_floor(n_rays: int = 4_000_000, repeats: int = 3, seed: int = 
     import drjit as dr
 
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05"]))
-    spec = sample_scene(ctx.scene_sampler_config(), sample_seed(seed, 0))
+    spec = sample_scene(ctx.cfg.scene, sample_seed(seed, 0), ctx.scene_rig)
     scene = mi.load_dict(compile_scene(spec, ctx.rig, ctx.pattern.rgb, ctx.spectra, "projector", spp=1, max_depth=2,
                                        sampler="independent", projector_spectral=ctx.cfg.render.projector_spectral))
     rng = np.random.default_rng(seed)

@@ -21,17 +21,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import cv2
 import numpy as np
 import numpy.typing as npt
-from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import StrictModel
+from synth.camera.config import IspConfig
 from synth.errors import ConfigError
 from synth.registry import Registry
-from synth.camera.sensor import SensorConfig
+from synth.camera.config import SensorConfig
 
 F32Array = npt.NDArray[np.float32]
 U8Array = npt.NDArray[np.uint8]
@@ -305,82 +304,6 @@ def fit_ccm(
 # ------------------------------------------------------------------------------------------
 # Config
 # ------------------------------------------------------------------------------------------
-
-
-class IspConfig(StrictModel):
-    """ISP stage of one camera (left and right may differ)."""
-
-    demosaic: str = Field(
-        "bilinear", description="Demosaicing method, a key of DEMOSAICERS. The default is linear (like a "
-        "machine-vision camera's basic debayering): OpenCV's edge-aware 'ea' is not, and on a high-contrast "
-        "speckle (a gamma projector's) it shifted the mean R/G and B/G of a grey plane by 5 % (measured)")
-    white_balance: str = Field(
-        "illuminant", description="White balance method, a key of WHITE_BALANCES."
-    )
-    wb_gains: tuple[float, float, float] | None = Field(
-        None, description="(g_R, g_G, g_B) for white_balance='fixed'."
-    )
-    ccm: str = Field("fitted", description="Colour correction, a key of CCMS.")
-    ccm_chart: Literal["BabelColor Average", "ColorChecker N Ohta"] = Field(
-        "BabelColor Average", description="ColorChecker reflectances used for the CCM fit."
-    )
-    ccm_white_preserving: bool = Field(
-        True, description="Renormalise the fitted CCM rows to sum to 1 (neutrals stay neutral)."
-    )
-    camera_qe: str = Field(
-        "camera_qe_imx249_approx", description="QE table (spectra/) used for WB and CCM fits."
-    )
-    exposure_scale: float = Field(
-        1.0, gt=0, description="Digital gain before the tone curve (1 = raw full scale -> 255)."
-    )
-    tone: str = Field(
-        "linear", description="Tone curve, a key of TONE_CURVES. The default 'linear' is what a machine-vision "
-        "camera delivers unless its gamma is switched on (Basler: Gamma 1.0), and it keeps the 8-bit means "
-        "proportional to the light (the mean colour of a grey plane under the speckle is neutral); 'srgb' "
-        "gives display-referred images (through the concave curve, a speckle's 8-bit mean colour then depends "
-        "on each channel's modulation, up to 5 % on a grey plane under the default projector, measured)")
-    gamma: float = Field(2.2, gt=0, description="Exponent of tone='gamma' (y = x^(1/gamma)).")
-
-    @field_validator("demosaic")
-    @classmethod
-    def _v_demosaic(cls, v: str) -> str:
-        DEMOSAICERS.get_method(v, key="isp.demosaic")
-        return v
-
-    @field_validator("white_balance")
-    @classmethod
-    def _v_wb(cls, v: str) -> str:
-        WHITE_BALANCES.get_method(v, key="isp.white_balance")
-        return v
-
-    @field_validator("ccm")
-    @classmethod
-    def _v_ccm(cls, v: str) -> str:
-        CCMS.get_method(v, key="isp.ccm")
-        return v
-
-    @field_validator("tone")
-    @classmethod
-    def _v_tone(cls, v: str) -> str:
-        TONE_CURVES.get_method(v, key="isp.tone")
-        return v
-
-    @field_validator("wb_gains")
-    @classmethod
-    def _v_gains(cls, v):  # noqa: ANN001, ANN206
-        if v is not None and not all(np.isfinite(g) and g > 0 for g in v):
-            raise ValueError(f"wb_gains must be finite and > 0, got {v}")
-        return v
-
-    @model_validator(mode="after")
-    def _v_fixed(self) -> "IspConfig":
-        if self.white_balance == "fixed" and self.wb_gains is None:
-            raise ValueError("white_balance='fixed' needs wb_gains: [g_R, g_G, g_B]")
-        if self.white_balance != "fixed" and self.wb_gains is not None:
-            raise ValueError(
-                f"wb_gains is only used with white_balance='fixed' (got {self.white_balance!r})"
-            )
-        return self
 
 
 # ------------------------------------------------------------------------------------------

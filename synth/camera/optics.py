@@ -138,7 +138,7 @@ def airy_psf(r_um: npt.ArrayLike, wavelength_nm: float, f_number: float) -> np.n
     is at ``r = 1.22 λ N``, which encircles 83.8 % of the energy.
 
     >>> round(float(airy_psf(0.0, 550.0, 4.0)), 5)
-    0.16226
+    0.16227
     """
     lam_um = wavelength_nm * 1e-3
     x = math.pi * np.asarray(r_um, dtype=np.float64) / (lam_um * f_number)

@@ -14,13 +14,17 @@ from typing import Any
 
 import numpy as np
 
-from synth.camera.isp import Illuminant, IspConfig, process_raw
+from synth.camera.isp import Illuminant, process_raw
+from synth.camera.config import IspConfig
 from synth.camera.optics import optical_image, optics_plan, rectify
-from synth.camera.ppn import PpnConfig, PpnResult, ppn, ppn_to_u8
-from synth.camera.sensor import SensorConfig, pixel_etendue_m2_sr, simulate_raw
+from synth.camera.ppn import PpnResult, ppn, ppn_to_u8
+from synth.camera.config import PpnConfig
+from synth.camera.sensor import pixel_etendue_m2_sr, simulate_raw
+from synth.camera.config import SensorConfig
 from synth.rig.geometry import PinholeCamera
 from synth.rig.lens import CameraOpticsConfig, working_f_number
-from synth.rig.projector import ProjectorSequenceConfig, sequence_gains
+from synth.rig.projector import sequence_gains
+from synth.rig.config import ProjectorSequenceConfig
 
 
 @dataclass(frozen=True)

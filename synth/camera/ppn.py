@@ -48,13 +48,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import Field, field_validator
 
-from synth.config_base import StrictModel
+from synth.camera.config import PpnConfig
 from synth.errors import ConfigError
 from synth.registry import Registry
 
@@ -148,48 +147,6 @@ def paper_to_standard_phase(phase_paper: npt.ArrayLike) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 # Config and result
 # ------------------------------------------------------------------------------------------
-
-
-class PpnConfig(StrictModel):
-    """Phase pre-normalization stage."""
-
-    decoder: str = Field("standard", description="Phase decoder, a key of PHASE_DECODERS.")
-    min_modulation: float = Field(
-        0.01,
-        ge=0,
-        description="Mask threshold on the modulation M: pixels with M < threshold are masked. "
-        "In the units of the linear input (1.0 = full scale for the ISP's linear output) with "
-        "modulation_threshold='absolute', or a fraction of the image's max M with 'relative'.",
-    )
-    modulation_threshold: Literal["absolute", "relative"] = Field(
-        "absolute", description="How min_modulation is read."
-    )
-    encoding: str = Field("cos_sin_mod", description="8-bit encoding, a key of ENCODINGS.")
-    modulation_full_scale: float = Field(
-        0.5,
-        gt=0,
-        description="Modulation mapped to 255 by the encodings. 0.5 is the largest M a "
-        "three-step signal in 0..1 can have (a = b = 0.5).",
-    )
-    inverse_tone: Literal["linear", "srgb", "gamma"] = Field(
-        "linear",
-        description="Tone curve to undo before decoding: 'linear' when the input is already "
-        "linear (the ISP's linear output); 'srgb'/'gamma' for tone-mapped 8-bit images (e.g. "
-        "real captures). Integer input is scaled by its dtype's max first.",
-    )
-    gamma: float = Field(2.2, gt=0, description="Exponent of inverse_tone='gamma'.")
-
-    @field_validator("decoder")
-    @classmethod
-    def _v_decoder(cls, v: str) -> str:
-        PHASE_DECODERS.get_method(v, key="ppn.decoder")
-        return v
-
-    @field_validator("encoding")
-    @classmethod
-    def _v_encoding(cls, v: str) -> str:
-        ENCODINGS.get_method(v, key="ppn.encoding")
-        return v
 
 
 @dataclass(frozen=True)

@@ -36,22 +36,19 @@ import functools
 import hashlib
 import math
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 import cv2
 import numpy as np
 import numpy.typing as npt
-from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import StrictModel
+from synth.camera.config import SensorConfig
 from synth.errors import ConfigError
 from synth.registry import Registry
 
 FloatArray = npt.NDArray[np.floating[Any]]
 F32Array = npt.NDArray[np.float32]
 U16Array = npt.NDArray[np.uint16]
-
-BayerPattern = Literal["RGGB", "BGGR", "GRBG", "GBRG"]
 
 #: Channel index (0=R, 1=G, 2=B) at the 2x2 positions ((0,0), (0,1), (1,0), (1,1)) of each
 #: Bayer layout; the layout name lists the colours of the first row, then the second row.
@@ -60,144 +57,6 @@ BAYER_LAYOUTS.add("RGGB", (0, 1, 1, 2))
 BAYER_LAYOUTS.add("BGGR", (2, 1, 1, 0))
 BAYER_LAYOUTS.add("GRBG", (1, 0, 2, 1))
 BAYER_LAYOUTS.add("GBRG", (1, 2, 0, 1))
-
-# Defaults (IMX249-like). Full well 32,400 e-, σ_d 7.2 e-, 12 bit. The gain K maps the full well
-# onto the ADC range above the black level: K = (4095 - 16) / 32400 ≈ 0.1259 DN/e-.
-DEFAULT_SATURATION_E = 32_400.0
-DEFAULT_BLACK_LEVEL_DN = 16.0
-DEFAULT_GAIN_DN_PER_E = (4095.0 - DEFAULT_BLACK_LEVEL_DN) / DEFAULT_SATURATION_E
-
-
-class SensorConfig(StrictModel):
-    """Sensor stage: electron conversion, crosstalk, Bayer layout and the EMVA 1288 noise model.
-
-    The light collection (pixel area, f-number, lens transmittance) is not part of this config:
-    the pixel pitch is the rig's (``rig.camera.pixel_pitch_um``, scaled by the resolution scale),
-    the f-number and the transmittance are the lens's (``camera.optics``); the caller passes the
-    resulting etendue (:func:`pixel_etendue_m2_sr`). By default the exposure is metered per frame
-    (``auto_exposure``, capped at 50 ms), as the presets always did: pixels binned at a
-    resolution scale collect (1/s)² a native pixel's light, so no fixed exposure suits every
-    scale. For reference, 10 ms puts a white Lambertian plane at 1 m under the default rig's
-    projector at full drive (1.1 W optical over its 0.39 m² field at 1 m, throw ratio 1.2, the
-    primaries of ``spectra/projector_led_approx.csv``) at about a third of the full well in G for a
-    native 5.86 µm pixel at f/4 (photon radiance ≈ 7e17 photons s^-1 m^-2 sr^-1, ≈ 1.06e6 e-/s).
-    Use :func:`exposure_for_fraction` to derive a fixed exposure for another projector or lens.
-    """
-
-    # --- electron conversion (the lens and the pixel area come from the optics and the rig) ---
-    exposure_s: float = Field(0.05, gt=0, description="Exposure (integration) time, s: the fixed one, or the cap of "
-                              "auto exposure (the default: 50 ms at most).")
-    auto_exposure: bool = Field(
-        True,
-        description="Choose the exposure per frame from the linear passes, as a camera's auto exposure does: "
-        "the auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e, "
-        "capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.",
-    )
-    auto_exposure_percentile: float = Field(99.0, gt=0, le=100, description="Percentile of the pixel signal that is metered.")
-    auto_exposure_target: float = Field(0.8, gt=0, le=1, description="Metered signal as a fraction of saturation_e.")
-    auto_exposure_sync: Literal["free", "projector_cycle", "projector_frame"] = Field(
-        "projector_cycle",
-        description="Anti-flicker: round the metered exposure down to a whole number (at least one) of the "
-        "projector's colour cycles or frames (rig.projector.sequence), so that a DLP colour sequence delivers "
-        "every primary in full; 'free': any exposure (the sequence then unbalances the primaries). Fixed "
-        "exposures (auto_exposure off) are used as given.",
-    )
-    projector_gain: float = Field(
-        1.0, ge=0, description="Scale of the projector pass (projector power relative to render)."
-    )
-    ambient_level: float = Field(
-        1.0, ge=0, description="Scale of the ambient pass (ambient level relative to render)."
-    )
-    # --- crosstalk --------------------------------------------------------------------------
-    crosstalk: float | None = Field(
-        None,
-        ge=0,
-        lt=1.0 / 3.0,
-        description="Symmetric channel mixing c: each channel leaks c to each of the other two "
-        "(rows sum to 1). Mutually exclusive with crosstalk_matrix; None = no extra mixing.",
-    )
-    crosstalk_matrix: tuple[
-        tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
-    ] | None = Field(
-        None,
-        description="Full 3x3 channel mixing e_out = M e_in on (R, G, B) electrons (row = "
-        "output channel). Mutually exclusive with crosstalk.",
-    )
-    spatial_crosstalk: float = Field(
-        0.0,
-        ge=0,
-        lt=0.5,
-        description="Fraction of each mosaic pixel's electrons leaking to its 4-neighbours "
-        "(s/4 to each); energy-preserving.",
-    )
-    bayer_pattern: BayerPattern = Field("RGGB", description="Colour filter layout.")
-    # --- EMVA 1288 ---------------------------------------------------------------------------
-    saturation_e: float = Field(DEFAULT_SATURATION_E, gt=0, description="Saturation capacity, e-.")
-    dark_noise_e: float = Field(7.2, ge=0, description="Temporal dark noise σ_d, e- rms.")
-    dark_current_e_per_s: float = Field(
-        5.0, ge=0, description="Mean dark current, e-/s (shot noise applies to it)."
-    )
-    prnu_pct: float = Field(
-        0.5, ge=0, lt=100, description="Photo-response non-uniformity (gain), % rms."
-    )
-    dsnu_e: float = Field(1.0, ge=0, description="Dark-signal non-uniformity (offset), e- rms.")
-    gain_dn_per_e: float = Field(DEFAULT_GAIN_DN_PER_E, gt=0, description="System gain K, DN/e-.")
-    black_level_dn: float = Field(
-        DEFAULT_BLACK_LEVEL_DN,
-        ge=0,
-        description="Black level (offset) added before quantisation, DN.",
-    )
-    bit_depth: Literal[8, 10, 12] = Field(12, description="ADC bits; raw is clipped to 2^bits-1.")
-    shot_noise: Literal["poisson", "gaussian"] = Field(
-        "poisson",
-        description="Shot-noise sampler: exact Poisson, or the normal approximation N(μ, μ) "
-        "(about 5x faster; indistinguishable above ~100 e-).",
-    )
-    serial: int | str = Field(
-        0, description="Camera serial: the seed of the fixed patterns (PRNU, DSNU)."
-    )
-    noise: bool = Field(
-        True,
-        description="False disables every random term (shot, dark noise, PRNU, DSNU) for "
-        "noise-free studies; quantisation, saturation and mean dark current stay.",
-    )
-
-    @field_validator("crosstalk_matrix")
-    @classmethod
-    def _check_matrix(cls, v):  # noqa: ANN001, ANN206
-        if v is None:
-            return v
-        m = np.asarray(v, dtype=np.float64)
-        if not np.all(np.isfinite(m)):
-            raise ValueError("crosstalk_matrix must be finite")
-        if abs(np.linalg.det(m)) < 1e-9:
-            raise ValueError("crosstalk_matrix must be invertible (det ≈ 0)")
-        return v
-
-    @field_validator("serial")
-    @classmethod
-    def _check_serial(cls, v):  # noqa: ANN001, ANN206
-        if isinstance(v, int) and v < 0:
-            raise ValueError("serial must be >= 0 (or a string)")
-        return v
-
-    @model_validator(mode="after")
-    def _check_exclusive(self) -> "SensorConfig":
-        if self.crosstalk is not None and self.crosstalk_matrix is not None:
-            raise ValueError(
-                "crosstalk and crosstalk_matrix are mutually exclusive; set only one of them"
-            )
-        if self.black_level_dn >= 2**self.bit_depth - 1:
-            raise ValueError(
-                f"black_level_dn={self.black_level_dn} must be below the {self.bit_depth}-bit "
-                f"full scale {2**self.bit_depth - 1}"
-            )
-        return self
-
-    @property
-    def full_scale_dn(self) -> int:
-        """Largest raw value, 2^bits - 1, DN."""
-        return 2**self.bit_depth - 1
 
 
 # ------------------------------------------------------------------------------------------
@@ -418,6 +277,33 @@ def fixed_pattern_maps(
     return (1.0 + np.float32(prnu_pct / 100.0) * n1), np.float32(dsnu_e) * n2
 
 
+@functools.lru_cache(maxsize=8)
+def _unit_row_column_patterns(serial: int | str, shape: tuple[int, int]) -> tuple[F32Array, F32Array]:
+    # a stream of its own (not the PRNU/DSNU one), so switching row/column noise on leaves those maps alone
+    digest = hashlib.sha256(f"synth.sensor.row_column_pattern:{serial}".encode()).digest()
+    rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+    rows = rng.standard_normal(shape[0], dtype=np.float32)
+    cols = rng.standard_normal(shape[1], dtype=np.float32)
+    rows.setflags(write=False)
+    cols.setflags(write=False)
+    return rows, cols
+
+
+def row_column_offsets(serial: int | str, shape: tuple[int, int], row_noise_e: float, column_noise_e: float
+                       ) -> F32Array:
+    """The camera's row and column fixed-pattern offsets, float32 [H, W] e-: ``σ_row n_i + σ_col m_j``
+    with n, m standard normal per row i and column j, drawn from a generator seeded by a stable
+    hash of ``serial`` only (the same camera gives the same offsets in every frame and run).
+
+    References
+    ----------
+    EMVA Standard 1288, Release 4.0 (2021), section 8.3: the non-uniformity split into row, column
+    and pixel variances, and the spectrogram.
+    """
+    rows, cols = _unit_row_column_patterns(serial, (int(shape[0]), int(shape[1])))
+    return np.float32(row_noise_e) * rows[:, None] + np.float32(column_noise_e) * cols[None, :]
+
+
 def _shot_poisson(mean_e: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return rng.poisson(mean_e).astype(np.float32)
 
@@ -443,8 +329,8 @@ def electrons_to_dn(
     """EMVA 1288 linear camera model on a mosaic of mean photo-electrons.
 
     In order: (1) shot noise (Poisson) on signal plus mean dark charge
-    ``dark_current_e_per_s * exposure_s``; (2) PRNU (multiplicative) and DSNU (additive, e-),
-    fixed patterns of ``cfg.serial``; (3) temporal dark noise N(0, σ_d²); (4) clip at
+    ``dark_current_e_per_s * exposure_s``; (2) PRNU (multiplicative), DSNU and the row and column
+    offsets (additive, e-, :func:`row_column_offsets`), fixed patterns of ``cfg.serial``; (3) temporal dark noise N(0, σ_d²); (4) clip at
     ``saturation_e``; (5) ``y = K e + black_level_dn``, rounded and clipped to
     [0, 2^bits - 1].
 
@@ -476,6 +362,8 @@ def electrons_to_dn(
             )
             e *= gain_map
             e += offset_map
+        if cfg.row_noise_e or cfg.column_noise_e:
+            e += row_column_offsets(cfg.serial, e.shape, cfg.row_noise_e, cfg.column_noise_e)
         if cfg.dark_noise_e:
             noise = rng.standard_normal(e.shape, dtype=np.float32)
             noise *= np.float32(cfg.dark_noise_e)

@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     if args.pred is not None:
         if not args.pred.is_dir():
             raise ConfigError(f"--pred {args.pred}: not a folder")
-        predict = lambda folder: read_pfm(prediction_path(args.pred, folder))
+        def predict(folder):
+            return read_pfm(prediction_path(args.pred, folder))
         out = args.json or args.pred / f"eval_{args.split}.json"
         method = {"pred": str(args.pred)}
         result = {**method, **evaluate_split(args.dataset, args.split, predict, max_disp=args.max_disp)}

@@ -29,6 +29,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="output folder (new or empty; it appears when the run is done)")
     p.add_argument("--config", metavar="YAML", type=Path, default=None, help="dataset config (rig, render, camera)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help="config override, e.g. rig.resolution_scale=0.05")
+    p.add_argument("--set-file", metavar="YAML", type=Path, action="append", default=[], dest="set_files",
+                   help="a config overlay (nested sections or dotted keys, e.g. synth fit's fitted.yaml) merged over "
+                        "the config before --set (repeatable)")
     p.add_argument("--gc", metavar="KEY=VALUE", action="append", default=[], dest="gc_overrides",
                    help="Gray-code option (synth.studies.graycode.GraycodeConfig), e.g. phase_period_px=16, triangulation=projector, capture=ideal")
     p.add_argument("--sweep", metavar="KEY=V1,V2,...", action="append", default=[], dest="sweeps",
@@ -62,7 +65,7 @@ def check_sweep_values(ctx, key: str, values: list[float]) -> None:
     """Validate every swept value before anything renders (a bad value names the key)."""
     from pydantic import ValidationError
 
-    from synth.camera.sensor import SensorConfig
+    from synth.camera.config import SensorConfig
     from synth.config_base import validation_error_to_config_error
     from synth.errors import ConfigError
     from synth.studies.graycode import camera_configs
@@ -85,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     from synth.scene.spec import load_scene
     from synth.studies.graycode import parse_sweep, simulate_graycode, sweep, write_curve, write_result
 
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, args.overrides, args.set_files)
     gc = gc_config(args.gc_overrides)
     sweeps = [parse_sweep(s) for s in args.sweeps]
     spec = load_scene(args.scene)

@@ -16,7 +16,8 @@ from typing import Any
 from pydantic import ValidationError
 
 from synth.config_base import validation_error_to_config_error
-from synth.rig.pattern import PatternConfig, PatternQuality, make_pattern, pattern_quality, save_pattern
+from synth.rig.pattern import PatternQuality, make_pattern, pattern_quality, save_pattern
+from synth.rig.config import PatternConfig
 
 DEFAULT_WINDOW_PX = 11
 DEFAULT_MIN_DISP_PX = 0

@@ -23,14 +23,8 @@ import numpy as np
 from pydantic import ValidationError
 
 from synth.errors import ConfigError
-from synth.camera.ppn import (
-    ENCODINGS,
-    PHASE_DECODERS,
-    PpnConfig,
-    PpnResult,
-    ppn,
-    ppn_to_u8,
-)
+from synth.camera.ppn import ENCODINGS, PHASE_DECODERS, PpnResult, ppn, ppn_to_u8
+from synth.camera.config import PpnConfig
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:

@@ -280,7 +280,7 @@ def local_executor(sample_fn: SampleFn, ctx, samples_dir: Path, units: list[Work
                     else:
                         queue.append(unit)
             if broken:  # every other in-flight unit is lost with the pool: run them again
-                for fut, unit in pending.items():
+                for unit in pending.values():
                     queue.append(unit)
                 pending.clear()
                 terminate_pool(pool)

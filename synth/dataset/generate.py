@@ -54,7 +54,7 @@ def generate_sample(ctx: GenerationContext, index: int, samples_dir: Path) -> di
     """
     t0 = time.perf_counter()
     seed = sample_seed(ctx.cfg.seed, index)
-    spec = sample_scene(ctx.scene_sampler_config(), seed)
+    spec = sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)
     rendered, check, images = render_and_develop(ctx, spec, seed)
     require_passed(check, f"sample {sample_name(index)}")
     return write_sample(ctx, Path(samples_dir), index, seed, spec, rendered, check, images, t_start=t0)

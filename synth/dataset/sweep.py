@@ -93,6 +93,7 @@ from synth.config import (
     save_config,
     set_path,
 )
+from synth.config_base import RENDER, Acts, ActsAt, marker_at, sweepable_paths
 from synth.errors import ConfigError, SynthError
 
 SWEEP_FORMAT_VERSION = 1
@@ -108,19 +109,10 @@ GENERATE_HINT = (
     "needs synth generate: it changes the geometry or the rendered passes, which a sweep reuses; "
     "render a new dataset with `synth generate --set {key}=...` instead"
 )
-
-#: Top-level config sections a sweep cannot change, and why.
-REFUSED_SECTIONS: dict[str, str] = {
-    "rig": GENERATE_HINT,
-    "pattern": GENERATE_HINT,
-    "scene": GENERATE_HINT,
-    "render": GENERATE_HINT,
-    "seed": "the seed picks the scenes and the noise; render a new dataset with `synth generate --seed ...`",
-    "schema_version": "the schema version is not a parameter",
-}
-
-#: export keys a sweep may change (the others shape the source dataset, not the images).
-SWEEPABLE_EXPORT_KEYS = ("write_raw", "write_ppn", "ppn_exr_precision")
+DATASET_HINT = (
+    "it shapes the source dataset (what is stored and how), not the images a variant develops; "
+    "use `synth generate --set {key}=...`"
+)
 
 Path_ = tuple[str, ...]
 
@@ -203,29 +195,20 @@ def _fixed(field_name: str, generate_what: str) -> Callable[[str, dict[str, Any]
     return resolve
 
 
-#: rig keys that act after the render (the projector's per-primary gains and colour sequence scale
-#: the stored per-primary passes); every other rig key needs a render.
-POST_RENDER_RIG_KEYS = ("rig.projector.sequence.", "rig.projector.response.gain")
-
-
-def _post_render_rig(key: str) -> bool:
-    return any(key == k.rstrip(".") or (k.endswith(".") and key.startswith(k)) for k in POST_RENDER_RIG_KEYS)
-
-
 def _projector(rest: str, data: dict[str, Any]) -> list[Path_]:
     """``projector.gain`` (the projector pass's scale), ``projector.response.gain`` and
     ``projector.sequence.*`` (per-primary, after the render); the rest of the projector
     (its response curve, lens, pattern) is rendered."""
     if rest == "gain":
         return _both("sensor")("projector_gain", data)
-    full = f"rig.projector.{rest}"
-    if _post_render_rig(full):
-        return [tuple(full.split("."))]
+    full = ("rig", "projector", *rest.split("."))
+    if _acts_after_render(full):
+        return [full]
+    after = sorted(k.removeprefix("rig.") for k in sweepable_keys() if k.startswith("rig.projector."))
     raise ConfigError(
         f"sweep key projector.{rest}: cannot be swept; needs synth generate: the projector's response curve, "
-        f"black level, lens and pattern are part of the render; after the render only projector.gain, "
-        f"projector.response.gain and projector.sequence.* apply (render a new dataset with "
-        f"`synth generate --set rig.projector.{rest}=...`)")
+        f"black level, lens and pattern are part of the render; after the render only projector.gain and "
+        f"{', '.join(after)} apply (render a new dataset with `synth generate --set rig.projector.{rest}=...`)")
 
 
 #: Short sweep key prefix -> ``fn(rest_of_key, config_data) -> config paths to set``. A
@@ -243,40 +226,69 @@ SWEEP_ALIASES: dict[str, Callable[[str, dict[str, Any]], list[Path_]]] = {
 }
 
 
+def sweepable_keys() -> list[str]:
+    """Every config key path a sweep may vary: the fields marked as acting after the render (or
+    at render time only under a condition that a variant may leave unmet), read from the config's
+    field markers (:func:`synth.config_base.sweepable_paths`)."""
+    return sweepable_paths(GenerateConfig)
+
+
+def _marker(path: Path_) -> ActsAt:
+    """The effective marker of a key path; an unknown key takes its deepest known section's (the
+    variant's validation then names the unknown key)."""
+    for n in range(len(path), 0, -1):
+        found = marker_at(GenerateConfig, path[:n])
+        if found is not None:
+            return found[0]
+    return RENDER
+
+
+def _acts_after_render(path: Path_) -> bool:
+    m = _marker(path)
+    return m.acts is Acts.POST_RENDER or m.when is not None
+
+
+def _check_path(path: Path_, key: str) -> None:
+    """Refuse a config path whose marker says it acts at render time or shapes the dataset."""
+    m = _marker(path)
+    if m.acts is Acts.POST_RENDER or m.when is not None:
+        return
+    hint = m.reason or (GENERATE_HINT if m.acts is Acts.RENDER else DATASET_HINT).format(key=key)
+    if path[0] == "export":
+        after = [k.removeprefix("export.") for k in sweepable_keys() if k.startswith("export.")]
+        hint += f" (of export, only {after} change what a variant writes)"
+    raise ConfigError(f"sweep key {key}: cannot be swept; {hint}")
+
+
 def check_key(key: str) -> None:
-    """Refuse a sweep key that needs a re-render (or is unknown), before anything runs.
+    """Refuse a sweep key that needs a re-render (or is unknown), before anything runs. Whether a
+    key acts after the render is read from its config field's marker (:mod:`synth.config_base`).
 
     Raises
     ------
     ConfigError
         Naming the key; for geometry/spectrum knobs the message says to use ``synth generate``.
     """
-    parts = [p for p in key.split(".") if p]
+    parts = tuple(p for p in key.split(".") if p)
     if not parts:
         raise ConfigError("sweep key '': empty key")
     head = parts[0]
-    if head == "rig" and _post_render_rig(".".join(parts)):
-        return
-    if head in REFUSED_SECTIONS:
-        raise ConfigError(f"sweep key {key}: cannot be swept; " + REFUSED_SECTIONS[head].format(key=key))
     if head in ("ambient", "projector"):
-        SWEEP_ALIASES[head](".".join(parts[1:]), {"camera": {}})  # raises for a rendered key
+        for path in SWEEP_ALIASES[head](".".join(parts[1:]), {"camera": {}}):  # raises for a rendered key
+            _check_path(path, key)
         return
-    if head in SWEEP_ALIASES or head in ("camera",):
+    if head in SWEEP_ALIASES:
         if len(parts) < 2:
             raise ConfigError(f"sweep key {key}: name a parameter, e.g. {head}.{_example(head)}")
         return
-    if head == "export":
-        if len(parts) != 2 or parts[1] not in SWEEPABLE_EXPORT_KEYS:
-            raise ConfigError(
-                f"sweep key {key}: cannot be swept; of export, only {list(SWEEPABLE_EXPORT_KEYS)} change "
-                f"what a variant writes (the rest shape the source dataset: use `synth generate`)"
-            )
-        return
-    known = sorted([*SWEEP_ALIASES, "camera", "export", *REFUSED_SECTIONS])
-    close = difflib.get_close_matches(head, known, n=1, cutoff=0.5)
-    hint = f"; did you mean {close[0]!r}?" if close else f"; sweep keys start with one of {sorted([*SWEEP_ALIASES, 'camera', 'ppn', 'export'])}"
-    raise ConfigError(f"sweep key {key}: unknown section {head!r}{hint}")
+    if head not in GenerateConfig.model_fields:
+        sections = sorted([*SWEEP_ALIASES, *GenerateConfig.model_fields])
+        close = difflib.get_close_matches(head, sections, n=1, cutoff=0.5)
+        hint = f"; did you mean {close[0]!r}?" if close else f"; sweep keys start with one of {sections}"
+        raise ConfigError(f"sweep key {key}: unknown section {head!r}{hint}")
+    if head == "camera" and len(parts) < 2:
+        raise ConfigError(f"sweep key {key}: name a parameter, e.g. camera.{_example('camera')}")
+    _check_path(parts, key)
 
 
 def _example(head: str) -> str:
@@ -550,7 +562,7 @@ def open_source(root: str | Path, verify: bool = False) -> SourceDataset:
             f"(proj*.exr / amb*.exr) to re-develop; regenerate it with `synth generate` and "
             f"export.write_linear_passes=true"
         )
-    for index, folder in samples.items():
+    for _index, folder in samples.items():
         missing = [f"{k}{i}.exr" for k in ("proj", "amb") for i in (0, 1) if not (folder / f"{k}{i}.exr").is_file()]
         if missing:
             raise ConfigError(f"{folder}: linear passes {missing} are missing, so this sample cannot be swept")
@@ -560,7 +572,7 @@ def open_source(root: str | Path, verify: bool = False) -> SourceDataset:
 
         export = config_to_dict(cfg)["export"]
         rewritten = frozenset(image_file_names() - {"meta.json"})
-        for index, folder in sorted(samples.items()):
+        for _index, folder in sorted(samples.items()):
             problems = check_sample(folder, export, skip=rewritten)
             if problems:
                 more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""

@@ -175,7 +175,7 @@ def check_dataset(out_dir: Path) -> tuple[int, list[str]]:
                 problems.append(f"{p.name}: incomplete sample folder (no meta.json)")
             elif not p.name.isdigit() and not p.name.startswith(".tmp-"):
                 problems.append(f"dataset: unexpected entry samples/{p.name}")
-    for index, folder in sorted(samples.items()):
+    for _index, folder in sorted(samples.items()):
         problems += [f"{folder.name}: {msg}" for msg in check_sample(folder, export)]
     try:
         manifest = read_json_mapping(out_dir / "manifest.json", "dataset manifest.json")

@@ -17,7 +17,7 @@ from typing import Any
 from synth.errors import InputFileError
 
 __all__ = ["os_reason", "read_bytes_file", "read_json_file", "read_json_mapping", "read_text_file", "read_yaml_file",
-           "require_key", "write_json"]
+           "require_key", "write_json", "yaml_load"]
 
 
 def os_reason(exc: OSError) -> str:
@@ -71,14 +71,47 @@ def read_json_mapping(path: str | os.PathLike[str], what: str = "JSON file") -> 
     return data
 
 
+def _unique_key_loader():
+    """``yaml.SafeLoader`` that refuses a mapping holding a key twice (YAML says keys are unique;
+    PyYAML silently keeps the last one)."""
+    import yaml
+
+    class UniqueKeyLoader(yaml.SafeLoader):
+        def construct_mapping(self, node, deep=False):  # noqa: ANN001, ANN202
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.setdefault(key, key_node.start_mark.line + 1)
+                except TypeError:  # an unhashable key: the base class reports it
+                    continue
+                if first != key_node.start_mark.line + 1:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (line {first} and line {key_node.start_mark.line + 1})",
+                        None)
+            return super().construct_mapping(node, deep=deep)
+
+    return UniqueKeyLoader
+
+
+def yaml_load(text: str) -> Any:
+    """``yaml.safe_load`` that refuses duplicate keys (:class:`yaml.YAMLError` naming both lines)."""
+    loader = _unique_key_loader()(text)  # a yaml.SafeLoader subclass: no Python tags
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def read_yaml_file(path: str | os.PathLike[str], what: str = "YAML file") -> Any:
-    """The YAML value in ``path``, read with ``yaml.safe_load`` only (``None`` for an empty
-    document; the callers decide whether that is allowed)."""
+    """The YAML value in ``path``, read with a safe loader only (``None`` for an empty document;
+    the callers decide whether that is allowed). A key given twice in one mapping is an error
+    naming both lines."""
     import yaml
 
     text = read_text_file(path, what)
     try:
-        return yaml.safe_load(text)
+        return yaml_load(text)
     except yaml.YAMLError as exc:
         detail = " ".join(str(exc).split())
         raise InputFileError(f"{Path(path)}: not valid YAML: {detail}") from None

@@ -62,8 +62,8 @@ def defocus_stack(image: np.ndarray, step_px: float, n_levels: int) -> np.ndarra
     stack = _STACKS.get(key)
     if stack is None:
         img = np.ascontiguousarray(image, dtype=np.float32)
-        stack = np.stack([img] + [cv2.filter2D(img, -1, disc_kernel(2.0 * l * step_px), borderType=cv2.BORDER_REPLICATE)
-                                  for l in range(1, n_levels)])
+        stack = np.stack([img] + [cv2.filter2D(img, -1, disc_kernel(2.0 * level * step_px), borderType=cv2.BORDER_REPLICATE)
+                                  for level in range(1, n_levels)])
         stack.setflags(write=False)
         _STACKS.clear()  # one pattern per process in practice; keep memory bounded
         _STACKS[key] = stack

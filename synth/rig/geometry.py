@@ -16,71 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import Field, model_validator
 
-from synth.config_base import StrictModel
-from synth.rig.projector import ProjectorOpticsConfig, ProjectorResponseConfig, ProjectorSequenceConfig
-
-
-class CameraConfig(StrictModel):
-    """One pinhole camera at full (native) sensor resolution; the defaults are a Basler acA1920-40gc
-    (Sony IMX249) with a 12 mm lens."""
-
-    width_px: int = Field(1920, ge=8, le=16384, description="native sensor width")
-    height_px: int = Field(1200, ge=8, le=16384, description="native sensor height")
-    pixel_pitch_um: float = Field(5.86, gt=0.1, le=100.0, description="native pixel pitch")
-    focal_length_mm: float = Field(12.0, gt=0.5, le=500.0, description="lens focal length")
-
-
-class ProjectorConfig(StrictModel):
-    """The DLP projector. Its resolution comes from the pattern; its field of view from the throw
-    ratio (distance / image width) or, if given, ``fov_x_deg``."""
-
-    x_offset_m: float | None = Field(
-        None, ge=-2.0, le=2.0, description="x position in the rig frame; None = midway between the cameras"
-    )
-    y_offset_m: float = Field(0.0, ge=-1.0, le=1.0, description="y position in the rig frame (down is +)")
-    throw_ratio: float = Field(1.2, gt=0.2, le=10.0, description="throw distance / image width")
-    fov_x_deg: float | None = Field(None, gt=1.0, lt=170.0, description="horizontal FOV; overrides throw_ratio")
-    power_w: tuple[float, float, float] = Field(
-        (0.35, 0.45, 0.30),
-        description="radiant power of the R, G, B primaries at full drive (W), spread over the image",
-    )
-    spds: str = Field("projector_led_approx", description="spectra/ table with columns spd_r, spd_g, spd_b")
-    response: ProjectorResponseConfig = Field(
-        ProjectorResponseConfig(), description="drive -> light of each primary: model linear|gamma|lut, "
-        "contrast_ratio (black level), per-primary gain (synth.rig.projector)")
-    sequence: ProjectorSequenceConfig = Field(
-        ProjectorSequenceConfig(), description="the DLP colour sequence: model continuous|dlp, frame_rate_hz, "
-        "cycles_per_frame, segments, start_phase (synth.rig.projector)")
-    optics: ProjectorOpticsConfig = Field(
-        ProjectorOpticsConfig(), description="the projector lens: model pinhole|thinlens, f_number, "
-        "focal_length_mm, focus_distance_m, lateral_ca_ppm, distortion (synth.rig.projector)")
-
-    @model_validator(mode="after")
-    def _check_power(self) -> "ProjectorConfig":
-        if any(p < 0 or not math.isfinite(p) for p in self.power_w):
-            raise ValueError(f"power_w must be three finite values >= 0, got {self.power_w}")
-        return self
-
-    def fov_x_rad(self) -> float:
-        if self.fov_x_deg is not None:
-            return math.radians(self.fov_x_deg)
-        return 2.0 * math.atan(0.5 / self.throw_ratio)
-
-
-class RigConfig(StrictModel):
-    """The paper's rig by default: 165 mm baseline, objects at 0.5-1.5 m."""
-
-    camera: CameraConfig = CameraConfig()
-    baseline_m: float = Field(0.165, gt=0.001, le=5.0, description="distance between camera centres")
-    projector: ProjectorConfig = ProjectorConfig()
-    resolution_scale: float = Field(
-        1.0 / 3.0, gt=0.01, le=1.0, description="render resolution / native resolution (intrinsics scale with it; "
-        "a render pixel is a bin of native pixels). The default 1/3 (640x400) is the demo preset's; "
-        "render_configs/paper.yaml renders at 1.0"
-    )
-    camera_qe: str = Field("camera_qe_imx249_approx", description="spectra/ table with columns qe_r, qe_g, qe_b")
+from synth.rig.config import RigConfig
+from synth.rig.lens import ProjectorOpticsConfig
 
 
 @dataclass(frozen=True)

@@ -40,20 +40,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 
 from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import StrictModel
+from synth.config_base import StrictModel, render_if
 from synth.errors import ConfigError
 from synth.registry import Registry
 
 __all__ = [
     "CAMERA_LENS_MODELS",
+    "PROJECTOR_LENS_MODELS",
     "CameraOpticsConfig",
+    "LensConfig",
     "LensModel",
+    "ProjectorOpticsConfig",
     "RectificationErrorConfig",
     "aperture_radius_m",
     "circle_of_confusion_px",
@@ -88,13 +91,83 @@ class RectificationErrorConfig(StrictModel):
 
 @dataclass(frozen=True)
 class LensModel:
-    """A camera lens model: whether the render goes through a thin lens, and the default values of
-    every optics key (user keys override them)."""
+    """A lens model (camera or projector): whether it is a thin lens (focused at
+    ``focus_distance_m``, with a depth of field), and the default values of every optics key of
+    its config (user keys override them)."""
 
     name: str
-    thin_lens_render: bool
+    thin_lens: bool
     defaults: dict[str, Any] = field(default_factory=dict)
     doc: str = ""
+
+
+class LensConfig(StrictModel):
+    """What the camera and projector lens configs share (:class:`CameraOpticsConfig`,
+    :class:`ProjectorOpticsConfig`): a ``model`` from the subclass's :attr:`LENS_MODELS`, whose
+    defaults fill the keys the user did not give; an ``f_number`` and a ``focus_distance_m``;
+    finite, bounded ``lateral_ca_ppm`` and ``distortion``; the thin lens's entrance pupil
+    (:func:`aperture_radius_m`) and circle of confusion (:func:`circle_of_confusion_px`). The
+    subclasses declare the fields (so each keeps its own key order and bounds)."""
+
+    LENS_MODELS: ClassVar[Registry[LensModel]]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _model_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        name = data.get("model", "thinlens")
+        if not isinstance(name, str):
+            return data  # the field validator reports it with its key path
+        try:
+            model = cls.LENS_MODELS.get_method(name, key="model")
+        except ConfigError as exc:
+            raise ValueError(str(exc).removeprefix("model: ")) from None
+        return {**model.defaults, **data}
+
+    @field_validator("model", check_fields=False)
+    @classmethod
+    def _known_model(cls, v: str) -> str:
+        try:
+            cls.LENS_MODELS.get_method(v)
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return v
+
+    @field_validator("lateral_ca_ppm", "distortion", check_fields=False)
+    @classmethod
+    def _finite(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError(f"must be finite, got {list(v)}")
+        return v
+
+    @field_validator("lateral_ca_ppm", check_fields=False)
+    @classmethod
+    def _ca_range(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if any(abs(x) > 20000 for x in v):
+            raise ValueError(f"lateral_ca_ppm must lie within ±20000 ppm (2 %), got {list(v)}")
+        return v
+
+    @property
+    def lens_model(self) -> LensModel:
+        return self.LENS_MODELS.get_method(self.model, key="model")  # type: ignore[attr-defined]
+
+    @property
+    def thin_lens(self) -> bool:
+        """Whether the lens is a thin lens (focused at ``focus_distance_m``: defocus, bellows)."""
+        return self.lens_model.thin_lens
+
+    def aperture_radius_for(self, focal_length_mm: float) -> float:
+        """Entrance-pupil radius at this f-number for a lens of ``focal_length_mm``, m."""
+        return aperture_radius_m(focal_length_mm, self.f_number)  # type: ignore[attr-defined]
+
+    def coc_px(self, z_m: Any, fx_px: float, focal_length_mm: float) -> Any:
+        """Blur-disc diameter of a point at depth ``z_m`` (scalar or array), pixels of focal
+        length ``fx_px``: :func:`circle_of_confusion_px`; 0 for a lens that is not thin."""
+        if not self.thin_lens:
+            return 0.0 * np.asarray(z_m, dtype=np.float64) if np.ndim(z_m) else 0.0
+        return circle_of_confusion_px(z_m, self.focus_distance_m,  # type: ignore[attr-defined]
+                                      self.aperture_radius_for(focal_length_mm), fx_px)
 
 
 _IDEAL: dict[str, Any] = {
@@ -135,14 +208,16 @@ CAMERA_LENS_MODELS.add("thinlens", LensModel(
     "Brown-Conrady distortion undone by an OpenCV rectification"))
 
 
-class CameraOpticsConfig(StrictModel):
+class CameraOpticsConfig(LensConfig):
     """One camera's lens (``camera.optics``; ``camera.optics_right`` for a different right lens).
     Missing keys take the defaults of ``model`` (see :mod:`synth.rig.lens`)."""
 
-    model: str = Field("thinlens", description="a key of CAMERA_LENS_MODELS: 'pinhole' (ideal) or 'thinlens'")
-    f_number: float = Field(4.0, ge=0.7, le=64.0, description="working f-number N; sets the light collection "
+    LENS_MODELS: ClassVar[Registry[LensModel]] = CAMERA_LENS_MODELS
+
+    model: Annotated[str, render_if("renders_defocus")] = Field("thinlens", description="a key of CAMERA_LENS_MODELS: 'pinhole' (ideal) or 'thinlens'")
+    f_number: Annotated[float, render_if("renders_defocus")] = Field(4.0, ge=0.7, le=64.0, description="working f-number N; sets the light collection "
                             "(etendue π/(4N²)) and, with the thin lens, the aperture radius f/(2N)")
-    focus_distance_m: float = Field(0.75, ge=0.05, le=1000.0, description="distance of the plane in focus "
+    focus_distance_m: Annotated[float, render_if("renders_defocus")] = Field(0.75, ge=0.05, le=1000.0, description="distance of the plane in focus "
                                     "(thinlens only), metres along the optical axis")
     transmittance: float = Field(0.9, gt=0.0, le=1.0, description="lens transmittance (spectrally flat)")
     diffraction: bool = Field(False, description="blur each channel with the Airy pattern of its QE-weighted "
@@ -161,8 +236,8 @@ class CameraOpticsConfig(StrictModel):
         (0.0, 0.0, 0.0, 0.0), description="Brown-Conrady (k1, k2, p1, p2), OpenCV convention, on normalised "
         "image coordinates; the images are rectified with the calibration afterwards")
     rectification_error: RectificationErrorConfig = Field(
-        RectificationErrorConfig(), description="calibration error of this camera (see RectificationErrorConfig)")
-    defocus: Literal["depth", "render", "none"] = Field(
+        default_factory=RectificationErrorConfig, description="calibration error of this camera (see RectificationErrorConfig)")
+    defocus: Annotated[Literal["depth", "render", "none"], render_if("renders_defocus")] = Field(
         "none", description="how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT "
         "depth: each pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise, "
         "sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact, noisy, needs "
@@ -170,34 +245,6 @@ class CameraOpticsConfig(StrictModel):
     rectify_interpolation: Literal["nearest", "linear", "cubic", "lanczos4"] = Field(
         "linear", description="interpolation of the rectification remap (OpenCV), as the user's stereo "
         "pipeline would run it")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _model_defaults(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            return data
-        name = data.get("model", "thinlens")
-        if not isinstance(name, str):
-            return data  # the field validator reports it with its key path
-        try:
-            model = CAMERA_LENS_MODELS.get_method(name, key="model")
-        except ConfigError as exc:
-            raise ValueError(str(exc).removeprefix("model: ")) from None
-        return {**model.defaults, **data}
-
-    @field_validator("lateral_ca_ppm", "distortion")
-    @classmethod
-    def _finite(cls, v: tuple[float, ...]) -> tuple[float, ...]:
-        if not all(math.isfinite(x) for x in v):
-            raise ValueError(f"must be finite, got {list(v)}")
-        return v
-
-    @field_validator("lateral_ca_ppm")
-    @classmethod
-    def _ca_range(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        if any(abs(x) > 20000 for x in v):
-            raise ValueError(f"lateral_ca_ppm must lie within ±20000 ppm (2 %), got {list(v)}")
-        return v
 
     @field_validator("distortion")
     @classmethod
@@ -208,21 +255,12 @@ class CameraOpticsConfig(StrictModel):
                              f"got {list(v)}")
         return v
 
-    @property
-    def lens_model(self) -> LensModel:
-        return CAMERA_LENS_MODELS.get_method(self.model, key="camera.optics.model")
-
     @model_validator(mode="after")
     def _defocus_needs_a_thin_lens(self) -> "CameraOpticsConfig":
-        if self.defocus != "none" and not self.lens_model.thin_lens_render:
+        if self.defocus != "none" and not self.thin_lens:
             raise ValueError(f"defocus={self.defocus!r} needs a thin lens (model 'thinlens'); the {self.model!r} "
                              f"model has none")
         return self
-
-    @property
-    def thin_lens(self) -> bool:
-        """Whether the lens is a thin lens (focused at ``focus_distance_m``: defocus, bellows)."""
-        return self.lens_model.thin_lens_render
 
     @property
     def renders_defocus(self) -> bool:
@@ -254,7 +292,7 @@ def working_f_number(f_number: float, focal_length_mm: float, focus_distance_m: 
     return f_number * (1.0 + f / (focus_distance_m - f))
 
 
-def circle_of_confusion_px(z_m: float, focus_distance_m: float, aperture_radius: float, fx_px: float) -> float:
+def circle_of_confusion_px(z_m: Any, focus_distance_m: float, aperture_radius: float, fx_px: float) -> Any:
     """Diameter of the defocus blur disc of a point at depth ``z_m``, pixels, for a thin lens with
     entrance-pupil radius ``aperture_radius`` (m) focused at ``focus_distance_m``, imaged with the
     pinhole focal length ``fx_px`` (as Mitsuba's ``thinlens``: the rays from the aperture through
@@ -263,15 +301,16 @@ def circle_of_confusion_px(z_m: float, focus_distance_m: float, aperture_radius:
     >>> round(circle_of_confusion_px(0.5, 1.0, 1.5e-3, 2047.8), 3)
     6.143
     """
-    return 2.0 * aperture_radius * fx_px * abs(1.0 / z_m - 1.0 / focus_distance_m)
+    c = 2.0 * aperture_radius * fx_px * np.abs(1.0 / np.asarray(z_m, dtype=np.float64) - 1.0 / focus_distance_m)
+    return float(c) if np.ndim(c) == 0 else c
 
 
 def disc_kernel(diameter_px: float, oversample: int = 16) -> np.ndarray:
     """The uniform disc of a defocus blur (the circle of confusion), integrated over pixels and
     normalised: float32 [2n+1, 2n+1]. A diameter below one pixel leaves a nearly delta kernel.
 
-    >>> k = disc_kernel(3.0); k.shape, round(float(k.sum()), 6), bool(k[2, 2] == k.max())
-    ((5, 5), 1.0, True)
+    >>> k = disc_kernel(3.0); k.shape, round(float(k.sum()), 6), bool(k[1, 1] == k.max())
+    ((3, 3), 1.0, True)
     """
     r = max(float(diameter_px), 1e-6) / 2.0
     n = int(math.ceil(r - 0.5)) if r > 0.5 else 0
@@ -282,3 +321,78 @@ def disc_kernel(diameter_px: float, oversample: int = 16) -> np.ndarray:
     if k.sum() == 0:
         k[n, n] = 1.0
     return (k / k.sum()).astype(np.float32)
+
+
+_PROJ_IDEAL: dict[str, Any] = {
+    "f_number": 1.8, "focal_length_mm": 6.1, "focus_distance_m": 0.75,
+    "lateral_ca_ppm": (0.0, 0.0, 0.0), "distortion": (0.0, 0.0),
+}
+
+
+#: the prefiltered defocus stack covers the circles of confusion of this depth range (m)
+DEFOCUS_STACK_Z_RANGE_M = (0.4, 2.5)
+
+
+DEFOCUS_STACK_STEP_PX = 0.25
+
+
+DEFOCUS_STACK_MAX_LEVELS = 17
+
+
+PROJECTOR_LENS_MODELS: Registry[LensModel] = Registry("projector lens model")
+PROJECTOR_LENS_MODELS.add("pinhole", LensModel("pinhole", False, dict(_PROJ_IDEAL), "an ideal pinhole projector"))
+PROJECTOR_LENS_MODELS.add("thinlens", LensModel("thinlens", True, {
+    **_PROJ_IDEAL, "lateral_ca_ppm": (400.0, 0.0, -500.0), "distortion": (0.02, 0.0)},
+    "a pico-projector lens at f/1.8 focused at 0.75 m: defocus, lateral colour, radial distortion"))
+
+
+class ProjectorOpticsConfig(LensConfig):
+    """``rig.projector.optics``: the projector lens. Missing keys take the model's defaults."""
+
+    LENS_MODELS: ClassVar[Registry[LensModel]] = PROJECTOR_LENS_MODELS
+
+    model: str = Field("thinlens", description="a key of PROJECTOR_LENS_MODELS: pinhole (ideal) or thinlens")
+    f_number: float = Field(1.8, ge=0.7, le=32.0, description="the lens f-number (thinlens)")
+    focal_length_mm: float = Field(6.1, gt=0.5, le=100.0, description="the lens focal length (sets the aperture "
+                                   "diameter f/N of the thin lens)")
+    focus_distance_m: float = Field(0.75, gt=0.05, le=1000.0, description="distance of the plane in focus (thinlens)")
+    lateral_ca_ppm: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="radial magnification of the R, G, B slide images, ppm")
+    distortion: tuple[float, float] = Field((0.0, 0.0), description="radial distortion (k1, k2) of the projected "
+                                            "image on normalised coordinates (positive: pincushion)")
+    defocus: Literal["prefiltered", "aperture"] = Field(
+        "prefiltered", description="how the thin lens's defocus is rendered: 'prefiltered' (the pattern "
+        "blurred by the circle of confusion at each point's distance, from a stack of disc-blurred patterns "
+        "blended between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random point "
+        "of the lens per sample: exact in the mean, noisy)")
+
+    @field_validator("distortion")
+    @classmethod
+    def _dist(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if any(abs(x) > 0.5 for x in v):
+            raise ValueError(f"distortion (k1, k2) must lie within ±0.5, got {list(v)}")
+        return v
+
+    @property
+    def aperture_radius_m(self) -> float:
+        """Entrance-pupil radius ``f / (2N)`` of the projector lens, m."""
+        return self.aperture_radius_for(self.focal_length_mm)
+
+    @property
+    def warps_slide(self) -> bool:
+        """Whether the slide is warped per primary (chromatic aberration or distortion)."""
+        return any(self.lateral_ca_ppm) or any(self.distortion)
+
+    def defocus_levels(self, fx_px: float, z_range_m: tuple[float, float] = DEFOCUS_STACK_Z_RANGE_M) -> tuple[float, int]:
+        """(step, count) of the disc radii (projector px) of the prefiltered defocus stack: steps
+        of at least ``DEFOCUS_STACK_STEP_PX`` up to the largest circle of confusion over
+        ``z_range_m`` (nearer or farther points take the last level), at most
+        ``DEFOCUS_STACK_MAX_LEVELS`` levels."""
+        r_max = max(0.5 * self.circle_of_confusion_px(z, fx_px) for z in z_range_m)
+        step = max(DEFOCUS_STACK_STEP_PX, r_max / (DEFOCUS_STACK_MAX_LEVELS - 1))
+        return step, int(math.ceil(r_max / step)) + 1
+
+    def circle_of_confusion_px(self, z_m: float, fx_px: float) -> float:
+        """Blur-disc diameter of the projected pattern on a plane at ``z_m``, projector pixels:
+        ``2 R fx |1/z - 1/S|`` (0 for the pinhole)."""
+        return self.coc_px(z_m, fx_px, self.focal_length_mm)

@@ -30,9 +30,8 @@ from typing import Literal, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import StrictModel
+from synth.rig.config import PatternConfig
 from synth.errors import ConfigError
 from synth.registry import Registry
 
@@ -130,90 +129,6 @@ def phase_to_rgb(phase_rad: FloatArray, a: float, b: float) -> NDArray[np.float6
 # --------------------------------------------------------------------------------------------
 # Config
 # --------------------------------------------------------------------------------------------
-
-
-class PatternConfig(StrictModel):
-    """The projected RGB phase speckle pattern (paper §3.1)."""
-
-    width_px: int = Field(1280, ge=1, le=16384, description="Projector width, pixels.")
-    height_px: int = Field(720, ge=1, le=16384, description="Projector height, pixels.")
-    cell_px: int = Field(
-        4,
-        ge=1,
-        le=4096,
-        description=(
-            "Speckle cell size, projector pixels (each cell is a constant cell_px x cell_px block;"
-            " width/height need not be multiples, the upsampled grid is cropped)."
-        ),
-    )
-    period_cells: float = Field(
-        16.0,
-        gt=0.0,
-        allow_inf_nan=False,
-        description="Fringe period of the phase map before scrambling, cells.",
-    )
-    a: float = Field(
-        0.5, allow_inf_nan=False, description="Background intensity a^p, 0..1 projector drive."
-    )
-    b: float = Field(
-        0.5, allow_inf_nan=False, description="Amplitude b^p, > 0, with 0 <= a - b and a + b <= 1."
-    )
-    seed: int = Field(0, ge=0, le=2**63 - 1, description="Seed of the PCG64 generator that scrambles the phase.")
-    scramble: str = Field(
-        "permute_fringe", description="Scramble method, a name in SCRAMBLE_METHODS."
-    )
-    channel_permutation: tuple[int, int, int] = Field(
-        (0, 1, 2),
-        description=(
-            "Permutation of the (R, G, B) output channels: out[..., i] = rgb[..., perm[i]]."
-        ),
-    )
-    precompensate: bool = Field(
-        False,
-        description="Write the inverse of the projector's response curve (rig.projector.response) into the "
-        "pattern, as a careful user does, so that the emitted light follows the ideal three-step "
-        "pattern (its black level stays: a constant offset, which PPN cancels).",
-    )
-    fringe_axis: Literal["x", "y"] = Field(
-        "x", description="Axis along which the unscrambled fringe phase increases."
-    )
-
-    @field_validator("scramble")
-    @classmethod
-    def _known_scramble(cls, value: str) -> str:
-        SCRAMBLE_METHODS.get_method(value)  # pydantic adds the key path "scramble"
-        return value
-
-    @field_validator("channel_permutation")
-    @classmethod
-    def _is_permutation(cls, value: tuple[int, int, int]) -> tuple[int, int, int]:
-        if sorted(value) != [0, 1, 2]:
-            raise ValueError(
-                f"channel_permutation must be a permutation of (0, 1, 2), got {list(value)}"
-            )
-        return value
-
-    @model_validator(mode="after")
-    def _intensity_range(self) -> PatternConfig:
-        a, b = self.a, self.b
-        if not b > 0.0:
-            raise ValueError(f"b (amplitude) must be > 0, got b={b}")
-        if not a - b >= 0.0:
-            raise ValueError(
-                f"a - b must be >= 0 (no negative projector drive), got a={a}, b={b} "
-                f"(a - b = {a - b:g})"
-            )
-        if not a + b <= 1.0:
-            raise ValueError(
-                f"a + b must be <= 1 (projector drive saturates), got a={a}, b={b} "
-                f"(a + b = {a + b:g})"
-            )
-        return self
-
-    @property
-    def shape_cells(self) -> tuple[int, int]:
-        """(rows, cols) of the cell grid, rounded up so that it covers the projector."""
-        return (-(-self.height_px // self.cell_px), -(-self.width_px // self.cell_px))
 
 
 # --------------------------------------------------------------------------------------------

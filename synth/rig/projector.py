@@ -36,24 +36,20 @@ Defaults (labelled approximations; no XGIMI Z6X was measured):
 from __future__ import annotations
 
 import functools
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import StrictModel
+from synth.rig.config import PRIMARIES, ProjectorResponseConfig, ProjectorSequenceConfig
 from synth.errors import ConfigError
 from synth.registry import Registry
 
 __all__ = [
-    "PROJECTOR_LENS_MODELS",
     "PROJECTOR_RESPONSES",
     "PROJECTOR_SEQUENCES",
-    "ProjectorOpticsConfig",
     "ProjectorResponseConfig",
     "ProjectorSequenceConfig",
     "drive_to_emission",
@@ -63,7 +59,6 @@ __all__ = [
 ]
 
 F32Array = npt.NDArray[np.float32]
-PRIMARIES = ("R", "G", "B")
 
 
 # --------------------------------------------------------------------------------------------
@@ -130,56 +125,6 @@ PROJECTOR_RESPONSES.add("lut", ResponseModel(
     lambda y, cfg, k: np.interp(y, load_response_lut(cfg.lut)[1][:, k], load_response_lut(cfg.lut)[0])))
 
 
-class ProjectorResponseConfig(StrictModel):
-    """``rig.projector.response``: drive -> light of each primary (see :mod:`synth.rig.projector`)."""
-
-    model: str = Field("gamma", description="a key of PROJECTOR_RESPONSES: linear, gamma, lut")
-    gamma: float | tuple[float, float, float] = Field(2.2, description="exponent of model 'gamma' (or one per primary)")
-    lut: str = Field("projector_response_dlp_approx", description="spectra/ table (columns drive,r,g,b) of model 'lut'")
-    contrast_ratio: float = Field(1000.0, ge=1.0, description="full white / full black per primary; "
-                                  "black level = 1/contrast_ratio (inf-like large values: no black level)")
-    gain: tuple[float, float, float] = Field((1.0, 1.0, 1.0), description="per-primary gain of the light "
-                                             "(applied after rendering: sweepable)")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _identity_model(cls, data: Any) -> Any:
-        # {model: linear} is the ideal projector of round one: no black level either
-        if isinstance(data, dict) and data.get("model") == "linear" and "contrast_ratio" not in data:
-            return {**data, "contrast_ratio": 1e30}
-        return data
-
-    @field_validator("model")
-    @classmethod
-    def _known(cls, v: str) -> str:
-        PROJECTOR_RESPONSES.get_method(v, key="model")
-        return v
-
-    @field_validator("gamma")
-    @classmethod
-    def _gamma(cls, v):  # noqa: ANN001, ANN206
-        vals = v if isinstance(v, tuple) else (v,)
-        if not all(math.isfinite(g) and 0.2 <= g <= 5.0 for g in vals):
-            raise ValueError(f"gamma must lie in [0.2, 5], got {v}")
-        return v
-
-    @field_validator("gain")
-    @classmethod
-    def _gain(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        if not all(math.isfinite(g) and 0 <= g <= 10 for g in v):
-            raise ValueError(f"gain must be three values in [0, 10], got {list(v)}")
-        return v
-
-    @property
-    def black_level(self) -> float:
-        return 1.0 / self.contrast_ratio
-
-    @property
-    def is_identity_curve(self) -> bool:
-        """Drive equals emitted light (before the gains): linear curve, no black level."""
-        return PROJECTOR_RESPONSES.get_method(self.model).identity and self.black_level < 1e-12
-
-
 def drive_to_emission(drive: npt.ArrayLike, cfg: ProjectorResponseConfig) -> F32Array:
     """Relative emitted light of each primary, ``black + (1 - black) f_k(p_k)`` (float32
     ``[..., 3]``), for drive values ``[..., 3]`` in 0..1; the identity curve returns the input
@@ -210,49 +155,6 @@ def emission_to_drive(light: npt.ArrayLike, cfg: ProjectorResponseConfig) -> np.
 # --------------------------------------------------------------------------------------------
 # DLP colour sequence
 # --------------------------------------------------------------------------------------------
-
-
-class ProjectorSequenceConfig(StrictModel):
-    """``rig.projector.sequence``: how the primaries share time (applied after rendering)."""
-
-    model: str = Field("dlp", description="a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always "
-                       "on, no time multiplexing) or 'dlp' (colour segments in turn)")
-    frame_rate_hz: float = Field(60.0, gt=1.0, le=1000.0, description="input frame rate")
-    cycles_per_frame: int = Field(4, ge=1, le=32, description="colour cycles per frame (the colour rate is "
-                                  "frame_rate_hz x cycles_per_frame)")
-    segments: tuple[tuple[Literal["R", "G", "B"], float], ...] = Field(
-        (("R", 0.32), ("G", 0.40), ("B", 0.28)),
-        description="the colour cycle: (primary, fraction of the cycle) in order; the fractions sum to 1 "
-        "and every primary appears")
-    start_phase: float | None = Field(None, ge=0.0, lt=1.0, description="exposure start as a fraction of the "
-                                      "frame; None: random per sample, from the sample seed")
-
-    @field_validator("model")
-    @classmethod
-    def _known(cls, v: str) -> str:
-        PROJECTOR_SEQUENCES.get_method(v, key="model")
-        return v
-
-    @field_validator("segments")
-    @classmethod
-    def _segments(cls, v):  # noqa: ANN001, ANN206
-        total = sum(f for _, f in v)
-        if not v or any(not (f > 0 and math.isfinite(f)) for _, f in v) or abs(total - 1.0) > 1e-6:
-            raise ValueError(f"segments: fractions must be > 0 and sum to 1, got {[list(s) for s in v]} (sum {total})")
-        if {p for p, _ in v} != set(PRIMARIES):
-            raise ValueError(f"segments: every primary R, G, B must have a segment, got {[p for p, _ in v]}")
-        return v
-
-    @property
-    def cycle_s(self) -> float:
-        return 1.0 / (self.frame_rate_hz * self.cycles_per_frame)
-
-    def duty(self) -> np.ndarray:
-        """Fraction of time each primary (R, G, B) is on."""
-        d = np.zeros(3)
-        for p, f in self.segments:
-            d[PRIMARIES.index(p)] += f
-        return d
 
 
 def _on_time(seq: ProjectorSequenceConfig, t0_s: float, t1_s: float) -> np.ndarray:
@@ -299,110 +201,6 @@ def sequence_gains(seq: ProjectorSequenceConfig, exposure_s: float, start_phase:
 # The lens
 # --------------------------------------------------------------------------------------------
 
-
-@dataclass(frozen=True)
-class ProjectorLensModel:
-    name: str
-    thin_lens: bool
-    defaults: dict[str, Any] = field(default_factory=dict)
-
-
-_PROJ_IDEAL: dict[str, Any] = {
-    "f_number": 1.8, "focal_length_mm": 6.1, "focus_distance_m": 0.75,
-    "lateral_ca_ppm": (0.0, 0.0, 0.0), "distortion": (0.0, 0.0),
-}
-#: the prefiltered defocus stack covers the circles of confusion of this depth range (m)
-DEFOCUS_STACK_Z_RANGE_M = (0.4, 2.5)
-DEFOCUS_STACK_STEP_PX = 0.25
-DEFOCUS_STACK_MAX_LEVELS = 17
-
-PROJECTOR_LENS_MODELS: Registry[ProjectorLensModel] = Registry("projector lens model")
-PROJECTOR_LENS_MODELS.add("pinhole", ProjectorLensModel("pinhole", False, dict(_PROJ_IDEAL)))
-PROJECTOR_LENS_MODELS.add("thinlens", ProjectorLensModel("thinlens", True, {
-    **_PROJ_IDEAL, "lateral_ca_ppm": (400.0, 0.0, -500.0), "distortion": (0.02, 0.0)}))
-
-
-class ProjectorOpticsConfig(StrictModel):
-    """``rig.projector.optics``: the projector lens. Missing keys take the model's defaults."""
-
-    model: str = Field("thinlens", description="a key of PROJECTOR_LENS_MODELS: pinhole (ideal) or thinlens")
-    f_number: float = Field(1.8, ge=0.7, le=32.0, description="the lens f-number (thinlens)")
-    focal_length_mm: float = Field(6.1, gt=0.5, le=100.0, description="the lens focal length (sets the aperture "
-                                   "diameter f/N of the thin lens)")
-    focus_distance_m: float = Field(0.75, gt=0.05, le=1000.0, description="distance of the plane in focus (thinlens)")
-    lateral_ca_ppm: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0), description="radial magnification of the R, G, B slide images, ppm")
-    distortion: tuple[float, float] = Field((0.0, 0.0), description="radial distortion (k1, k2) of the projected "
-                                            "image on normalised coordinates (positive: pincushion)")
-    defocus: Literal["prefiltered", "aperture"] = Field(
-        "prefiltered", description="how the thin lens's defocus is rendered: 'prefiltered' (the pattern "
-        "blurred by the circle of confusion at each point's distance, from a stack of disc-blurred patterns "
-        "blended between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random point "
-        "of the lens per sample: exact in the mean, noisy)")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _model_defaults(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            return data
-        name = data.get("model", "thinlens")
-        if not isinstance(name, str):
-            return data
-        try:
-            model = PROJECTOR_LENS_MODELS.get_method(name, key="model")
-        except ConfigError as exc:
-            raise ValueError(str(exc).removeprefix("model: ")) from None
-        return {**model.defaults, **data}
-
-    @field_validator("lateral_ca_ppm", "distortion")
-    @classmethod
-    def _finite(cls, v):  # noqa: ANN001, ANN206
-        if not all(math.isfinite(x) for x in v):
-            raise ValueError(f"must be finite, got {list(v)}")
-        return v
-
-    @field_validator("lateral_ca_ppm")
-    @classmethod
-    def _ca(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        if any(abs(x) > 20000 for x in v):
-            raise ValueError(f"lateral_ca_ppm must lie within ±20000 ppm, got {list(v)}")
-        return v
-
-    @field_validator("distortion")
-    @classmethod
-    def _dist(cls, v: tuple[float, float]) -> tuple[float, float]:
-        if any(abs(x) > 0.5 for x in v):
-            raise ValueError(f"distortion (k1, k2) must lie within ±0.5, got {list(v)}")
-        return v
-
-    @property
-    def thin_lens(self) -> bool:
-        return PROJECTOR_LENS_MODELS.get_method(self.model, key="rig.projector.optics.model").thin_lens
-
-    @property
-    def aperture_radius_m(self) -> float:
-        return self.focal_length_mm * 1e-3 / (2.0 * self.f_number)
-
-    @property
-    def warps_slide(self) -> bool:
-        """Whether the slide is warped per primary (chromatic aberration or distortion)."""
-        return any(self.lateral_ca_ppm) or any(self.distortion)
-
-    def defocus_levels(self, fx_px: float, z_range_m: tuple[float, float] = DEFOCUS_STACK_Z_RANGE_M) -> tuple[float, int]:
-        """(step, count) of the disc radii (projector px) of the prefiltered defocus stack: steps
-        of at least ``DEFOCUS_STACK_STEP_PX`` up to the largest circle of confusion over
-        ``z_range_m`` (nearer or farther points take the last level), at most
-        ``DEFOCUS_STACK_MAX_LEVELS`` levels."""
-        r_max = max(0.5 * self.circle_of_confusion_px(z, fx_px) for z in z_range_m)
-        step = max(DEFOCUS_STACK_STEP_PX, r_max / (DEFOCUS_STACK_MAX_LEVELS - 1))
-        return step, int(math.ceil(r_max / step)) + 1
-
-    def circle_of_confusion_px(self, z_m: float, fx_px: float) -> float:
-        """Blur-disc diameter of the projected pattern on a plane at ``z_m``, projector pixels:
-        ``2 R fx |1/z - 1/S|`` (0 for the pinhole)."""
-        if not self.thin_lens:
-            return 0.0
-        return 2.0 * self.aperture_radius_m * fx_px * abs(1.0 / z_m - 1.0 / self.focus_distance_m)
 
 
 # --------------------------------------------------------------------------------------------

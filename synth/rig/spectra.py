@@ -128,11 +128,14 @@ class SpectralTable:
 
 
 def spectra_dir() -> Path:
-    """Directory holding the CSV spectra (``$SYNTH_SPECTRA_DIR`` or ``<repo>/spectra``)."""
+    """Directory holding the CSV spectra: ``$SYNTH_SPECTRA_DIR``, else the shipped tables
+    (``spectra/`` of the repository, installed with the package: :func:`synth.data.data_dir`)."""
     env = os.environ.get(SPECTRA_DIR_ENV)
     if env:
         return Path(env).expanduser().resolve()
-    return Path(__file__).resolve().parents[2] / "spectra"
+    from synth.data import data_dir
+
+    return data_dir("spectra")
 
 
 def available_tables() -> list[str]:

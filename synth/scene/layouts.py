@@ -30,6 +30,7 @@ from synth.scene.lights import (
     light_irradiance_factor,
     projector_irradiance_w_m2,
 )
+from synth.scene.config import SceneRig
 from synth.scene.materials import SamplerConfig, sample_material
 from synth.scene.meshes import build_local_mesh
 from synth.registry import Registry
@@ -60,8 +61,8 @@ class LayoutResult:
     support: Support | None = None
 
 
-LayoutFn = Callable[[SamplerConfig, np.random.Generator], LayoutResult]
-#: layout -> ``fn(cfg, rng) -> LayoutResult`` (background shapes and support)
+LayoutFn = Callable[[SamplerConfig, SceneRig, np.random.Generator], LayoutResult]
+#: layout -> ``fn(cfg, rig, rng) -> LayoutResult`` (background shapes and support)
 LAYOUTS: Registry[LayoutFn] = Registry("layout")
 
 
@@ -95,9 +96,9 @@ def _upright_rotation(rng: np.random.Generator, axis: int) -> FloatArray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ r0
 
 
-def _background_size(cfg: SamplerConfig, z_m: float) -> tuple[float, float]:
-    w = cfg.background_overscan * (2 * z_m * cfg.tan_half_fov_x + cfg.baseline_m)
-    h = cfg.background_overscan * 2 * z_m * cfg.tan_half_fov_y
+def _background_size(cfg: SamplerConfig, rig: SceneRig, z_m: float) -> tuple[float, float]:
+    w = cfg.background_overscan * (2 * z_m * rig.tan_half_fov_x + rig.baseline_m)
+    h = cfg.background_overscan * 2 * z_m * rig.tan_half_fov_y
     return w, h
 
 
@@ -109,17 +110,17 @@ def _background_material(cfg, rng):
     return sample_material(cfg, rng, allow_glossy=False, mapping="planar")
 
 
-def _wall(cfg: SamplerConfig, rng: np.random.Generator) -> tuple[ShapeSpec, float, float]:
+def _wall(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) -> tuple[ShapeSpec, float, float]:
     wall_z = float(rng.uniform(*cfg.wall_z_m))
-    ww, wh = _background_size(cfg, wall_z)
+    ww, wh = _background_size(cfg, rig, wall_z)
     s = ShapeSpec(name="wall", kind="rectangle", params={"width_m": round(ww, 6), "height_m": round(wh, 6)},
-                  to_world=_matrix(np.eye(3), [0.5 * cfg.baseline_m, 0.0, wall_z]),
+                  to_world=_matrix(np.eye(3), [0.5 * rig.baseline_m, 0.0, wall_z]),
                   material=_background_material(cfg, rng), role="background")
     return s, wall_z, ww
 
 
-def _room_like(cfg: SamplerConfig, rng: np.random.Generator, support_kind: str) -> LayoutResult:
-    wall, wall_z, ww = _wall(cfg, rng)
+def _room_like(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator, support_kind: str) -> LayoutResult:
+    wall, wall_z, ww = _wall(cfg, rig, rng)
     out = LayoutResult([wall])
     if support_kind == "none":
         return out
@@ -131,7 +132,7 @@ def _room_like(cfg: SamplerConfig, rng: np.random.Generator, support_kind: str) 
         z_near = float(rng.uniform(*cfg.table_near_z_m))
         width, name = float(rng.uniform(*cfg.table_width_m)), "table"
     depth = wall_z - z_near
-    cx = 0.5 * cfg.baseline_m
+    cx = 0.5 * rig.baseline_m
     out.shapes.append(ShapeSpec(name=name, kind="rectangle", params={"width_m": round(width, 6), "height_m": round(depth, 6)},
                                 to_world=_matrix(_R_FLOOR, [cx, y, z_near + 0.5 * depth]),
                                 material=_background_material(cfg, rng), role="background"))
@@ -140,28 +141,28 @@ def _room_like(cfg: SamplerConfig, rng: np.random.Generator, support_kind: str) 
 
 
 @LAYOUTS.register("room")
-def _room(cfg: SamplerConfig, rng: np.random.Generator) -> LayoutResult:
+def _room(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) -> LayoutResult:
     """Back wall plus the support of ``cfg.support`` (floor, table or none)."""
-    return _room_like(cfg, rng, cfg.support)
+    return _room_like(cfg, rig, rng, cfg.support)
 
 
 @LAYOUTS.register("table")
-def _table(cfg: SamplerConfig, rng: np.random.Generator) -> LayoutResult:
+def _table(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) -> LayoutResult:
     """Back wall plus a table top (whatever ``cfg.support`` says)."""
-    return _room_like(cfg, rng, "table")
+    return _room_like(cfg, rig, rng, "table")
 
 
 @LAYOUTS.register("bin")
-def _bin(cfg: SamplerConfig, rng: np.random.Generator) -> LayoutResult:
+def _bin(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) -> LayoutResult:
     """Back wall (the floor under the bin, seen from above) plus an open box facing the rig."""
-    wall, wall_z, _ = _wall(cfg, rng)
+    wall, wall_z, _ = _wall(cfg, rig, rng)
     t = 0.01
     r6 = lambda x: round(float(x), 6)  # noqa: E731 - compact YAML; geometry uses the rounded values
     bottom = r6(rng.uniform(*cfg.bin_bottom_z_m))  # inner bottom
     w = r6(rng.uniform(*cfg.bin_size_m))
     h = r6(0.75 * w)
     d = r6(min(float(rng.uniform(*cfg.bin_depth_m)), bottom + t - cfg.z_range_m[0]))  # rim in the working range
-    cx = 0.5 * cfg.baseline_m
+    cx = 0.5 * rig.baseline_m
     zc = bottom + t - 0.5 * d
     if bottom + t >= wall_z:
         raise ConfigError(f"bin_bottom_z_m {cfg.bin_bottom_z_m} must lie in front of the wall wall_z_m {cfg.wall_z_m}")
@@ -179,10 +180,11 @@ def _pick_weighted(weights: dict[str, float], rng: np.random.Generator) -> str:
     return names[int(rng.choice(len(names), p=w / w.sum()))]
 
 
-def _place_objects(cfg: SamplerConfig, rng: np.random.Generator, support: Support | None, seed: int) -> list[ShapeSpec]:
-    tx = cfg.tan_half_fov_x * (1.0 - cfg.frustum_margin)
-    ty = cfg.tan_half_fov_y * (1.0 - cfg.frustum_margin)
-    b = cfg.baseline_m
+def _place_objects(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator, support: Support | None, seed: int
+                   ) -> list[ShapeSpec]:
+    tx = rig.tan_half_fov_x * (1.0 - cfg.frustum_margin)
+    ty = rig.tan_half_fov_y * (1.0 - cfg.frustum_margin)
+    b = rig.baseline_m
     z0, z1 = cfg.z_range_m
     fam_params = {n: family_params(n, cfg.family_params.get(n)) for n in cfg.object_families}
     n_objects = int(rng.integers(cfg.min_objects, cfg.max_objects + 1))
@@ -243,12 +245,12 @@ def _place_objects(cfg: SamplerConfig, rng: np.random.Generator, support: Suppor
     return shapes
 
 
-def reference_point(cfg: SamplerConfig) -> np.ndarray:
+def reference_point(cfg: SamplerConfig, rig: SceneRig) -> np.ndarray:
     """The ambient ratio's reference point: on the projector axis at ``ambient_reference_z_m``."""
-    return np.asarray(cfg.projector_centre_m, float) + np.array([0.0, 0.0, cfg.ambient_reference_z_m])
+    return np.asarray(rig.projector_centre_m, float) + np.array([0.0, 0.0, cfg.ambient_reference_z_m])
 
 
-def sample_ambient(cfg: SamplerConfig, rng: np.random.Generator) -> AmbientSpec:
+def sample_ambient(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) -> AmbientSpec:
     """One illuminant, a constant environment and the sources of a drawn setup, with levels set
     so that the ambient/projector irradiance ratio at the reference point is drawn
     log-uniformly from ``ambient_ratio_range`` (definition: :mod:`synth.scene.lights`)."""
@@ -258,7 +260,7 @@ def sample_ambient(cfg: SamplerConfig, rng: np.random.Generator) -> AmbientSpec:
         radiance = float(math.exp(rng.uniform(math.log(lo_r), math.log(hi_r))))
         return AmbientSpec(illuminant=illum, radiance_w_m2_sr_nm=round(radiance, 9))
     setup = _pick_weighted(cfg.ambient_setups, rng)
-    ref = reference_point(cfg)
+    ref = reference_point(cfg, rig)
     normal = np.array([0.0, 0.0, -1.0])
     lights = AMBIENT_SETUPS.get_method(setup)(rng, ref)
     lo, hi = cfg.ambient_ratio_range
@@ -266,15 +268,15 @@ def sample_ambient(cfg: SamplerConfig, rng: np.random.Generator) -> AmbientSpec:
     shares = [float(rng.uniform(0.3, 0.9)) / max(len(lights), 1) for _ in lights]
     factors = [light_irradiance_factor(li, ref, normal) for li in lights]
     env_sr = math.pi - sum(g for li, g in zip(lights, factors) if li.kind != "spot")
-    resp = camera_response_weights(cfg.camera_qe)
+    resp = camera_response_weights(rig.camera_qe)
     wl = resp.wavelength_nm
     s = spectra.resample(*spectra.illuminant_sd(illum), wl)
-    spd_table = spectra.projector_spds(cfg.projector_spds)
+    spd_table = spectra.projector_spds(rig.projector_spds)
     spd = spectra.resample(spd_table.wavelength_nm, spd_table.values, wl)  # [N, 3], each primary integrating to 1
-    e_proj = projector_irradiance_w_m2(cfg.projector_power_w, cfg.pattern_mean_drive, cfg.projector_image_area_1m_m2,
+    e_proj = projector_irradiance_w_m2(rig.projector_power_w, rig.pattern_mean_drive, rig.projector_image_area_1m_m2,
                                        cfg.ambient_reference_z_m)
     # in camera-response terms: E_proj's response per W and the illuminant's response per unit level
-    p_k = np.asarray(cfg.projector_power_w, dtype=np.float64) * np.asarray(cfg.pattern_mean_drive, dtype=np.float64)
+    p_k = np.asarray(rig.projector_power_w, dtype=np.float64) * np.asarray(rig.pattern_mean_drive, dtype=np.float64)
     proj_resp_per_w = float(np.dot(p_k / p_k.sum(), np.trapezoid(spd * resp.per_nm[:, None], wl, axis=0))) if p_k.sum() > 0 else 1.0
     env, levels = levels_for_ratio(ratio, e_proj * proj_resp_per_w, float(np.trapezoid(s * resp.per_nm, wl)), env_sr,
                                    factors, shares)
@@ -283,10 +285,10 @@ def sample_ambient(cfg: SamplerConfig, rng: np.random.Generator) -> AmbientSpec:
                        ratio_to_projector=float(f"{ratio:.9g}"), reference_z_m=cfg.ambient_reference_z_m)
 
 
-def sample_layout_scene(cfg: SamplerConfig, seed: int) -> SceneSpec:
+def sample_layout_scene(cfg: SamplerConfig, rig: SceneRig, seed: int) -> SceneSpec:
     """The body of :func:`synth.scene.sampler.sample_scene`."""
     rng = np.random.default_rng(seed)
-    layout = LAYOUTS.get_method(cfg.layout, key="layout")(cfg, rng)
-    shapes = list(layout.shapes) + _place_objects(cfg, rng, layout.support, seed)
-    return SceneSpec(seed=int(seed), shapes=shapes, ambient=sample_ambient(cfg, rng),
+    layout = LAYOUTS.get_method(cfg.layout, key="layout")(cfg, rig, rng)
+    shapes = list(layout.shapes) + _place_objects(cfg, rig, rng, layout.support, seed)
+    return SceneSpec(seed=int(seed), shapes=shapes, ambient=sample_ambient(cfg, rig, rng),
                      notes=f"sampled by synth.scene_spec.sample_scene(seed={seed}), layout {cfg.layout}")

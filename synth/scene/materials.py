@@ -1,7 +1,7 @@
 """Material sampling: physically described BSDFs with spectral reflectances and textures.
 
 :func:`sample_material` draws a :class:`~synth.scene.spec.MaterialSpec` from a
-:class:`~synth.scene.sampler.SceneSamplerConfig`:
+:class:`~synth.scene.config.SceneSamplerConfig`:
 
 * reflectance source (:data:`REFLECTANCE_SOURCES`): ``colorchecker`` (colour-science's measured
   patches), ``munsell`` (renotation colours through ``colour.XYZ_to_sd``, Otsu 2018) or
@@ -17,21 +17,19 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from synth.rig import spectra
 from synth.registry import Registry
+from synth.scene.config import SceneSamplerConfig
 from synth.scene.spec import MaterialSpec, SpectrumSpec, TextureSpec
 
 __all__ = ["REFLECTANCE_SOURCES", "SamplerConfig", "sample_reflectance", "sample_material"]
 
-#: The scene sampler's config, :class:`synth.scene.sampler.SceneSamplerConfig`, read here by
-#: attribute only: the sampler imports this module and :mod:`synth.scene.layouts`, and its
-#: config validates names against their registries, so these modules sit below it and do not
-#: import it (no import cycle).
-SamplerConfig = Any
+#: The scene sampler's config (its module validates names against the registries of this module and
+#: of :mod:`synth.scene.layouts` only when a config is validated, so both can import it).
+SamplerConfig = SceneSamplerConfig
 
 ReflectanceSource = Callable[[SamplerConfig, np.random.Generator], tuple[np.ndarray, np.ndarray, str]]
 #: source -> ``fn(cfg, rng) -> (wavelength_nm, reflectance, label)``

@@ -10,241 +10,23 @@ scene with ``python -m synth.scene.sampler --seed N --out path.yaml``.
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
 
 import yaml
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import ValidationError
 
-from synth.config_base import StrictModel, validation_error_to_config_error
+from synth.config_base import validation_error_to_config_error
+from synth.scene.config import SceneRig, SceneSamplerConfig
 from synth.errors import ConfigError
-from synth.rig import spectra
 from synth.scene.analytic import plane_scene
-from synth.scene.families import OBJECT_FAMILIES, family_params
-from synth.scene.layouts import LAYOUTS, sample_layout_scene
-from synth.scene.lights import AMBIENT_SETUPS
-from synth.scene.meshes import CLOSED_SHAPE_KINDS, SHAPE_BUILDERS
-from synth.scene.spec import CONDUCTOR_MATERIALS, SceneSpec, save_scene
-from synth.scene.textures import TEXTURE_MASKS
+from synth.scene.layouts import sample_layout_scene
+from synth.scene.spec import SceneSpec, save_scene
 
 __all__ = ["SceneSamplerConfig", "sample_scene", "write_example_scenes"]
 
-_OBJECT_KINDS_DEFAULT = ["box", "icosphere", "cylinder", "capsule", "torus", "blob", "superquadric"]
-_FAMILIES_DEFAULT = {"primitive": 3.0, "blob": 1.0, "thin": 1.0, "container": 1.0, "box_stack": 1.0}
-
-
-def _range_field(default: tuple[float, float], doc: str) -> Any:
-    return Field(default, description=doc)
-
-
-class SceneSamplerConfig(StrictModel):
-    """Options of :func:`sample_scene`. Lengths in metres, rig frame (y down, z forward)."""
-
-    min_objects: int = Field(3, ge=0, le=64, description="fewest objects per scene")
-    max_objects: int = Field(8, ge=0, le=64, description="most objects per scene")
-    z_range_m: tuple[float, float] = _range_field(
-        (0.5, 1.5), "every vertex of every object lies at a depth z in this range"
-    )
-    wall_z_m: tuple[float, float] = _range_field(
-        (1.55, 1.8), "depth range of the back wall (must lie behind z_range_m)"
-    )
-    support: Literal["floor", "table", "none"] = Field(
-        "floor", description="horizontal plane below the cameras' axis that objects may rest on"
-    )
-    floor_y_m: tuple[float, float] = _range_field(
-        (0.28, 0.4), "height range of the floor plane below the optical axis (y > 0 is down)"
-    )
-    table_y_m: tuple[float, float] = _range_field(
-        (0.15, 0.25), "height range of the table top below the optical axis"
-    )
-    table_width_m: tuple[float, float] = _range_field((1.0, 1.6), "table width range (along x)")
-    table_near_z_m: tuple[float, float] = _range_field(
-        (0.55, 0.8), "depth range of the table's front edge (it reaches back to the wall)"
-    )
-    p_rest_on_support: float = Field(
-        0.6, ge=0.0, le=1.0, description="probability that an object rests on the support"
-    )
-    object_size_m: tuple[float, float] = _range_field(
-        (0.06, 0.25), "range of an object's characteristic size (about its largest extent)"
-    )
-    object_kinds: list[str] = Field(
-        default_factory=lambda: list(_OBJECT_KINDS_DEFAULT),
-        description="shape kinds to draw objects from (uniformly)",
-    )
-    p_roughplastic: float = Field(0.35, ge=0.0, le=1.0, description="P(rough plastic) per object")
-    alpha_range: tuple[float, float] = _range_field((0.05, 0.35), "rough-plastic GGX roughness")
-    p_colorchecker: float = Field(
-        0.5, ge=0.0, le=1.0, description="P(ColorChecker reflectance), else a smooth random one"
-    )
-    colorchecker_chart: Literal["BabelColor Average", "ColorChecker N Ohta"] = "BabelColor Average"
-    ambient_illuminants: list[str] = Field(
-        default_factory=lambda: ["D65", "D50", "A", "FL2", "FL11", "LED-B3"],
-        description="colour-science illuminants the ambient light is drawn from",
-    )
-    ambient_radiance_range_w_m2_sr_nm: tuple[float, float] = _range_field(
-        (2e-5, 2e-4),
-        "ambient radiance at 560 nm (log-uniform); 1.3e-3 ~ 300 lux D65 on a horizontal surface. "
-        "The default keeps the ambient at roughly 3-30 % of the projector's irradiance on the "
-        "back wall, as in a dimmed lab; raise it to study ambient robustness",
-    )
-    baseline_m: float = Field(0.165, gt=0.0, description="right camera at (baseline_m, 0, 0)")
-    tan_half_fov_x: float = Field(960 / 2048, gt=0.0, description="tan of horizontal half-FOV")
-    tan_half_fov_y: float = Field(600 / 2048, gt=0.0, description="tan of vertical half-FOV")
-    frustum_margin: float = Field(
-        0.08, ge=0.0, lt=1.0, description="objects stay inside (1 - margin) of the half-FOVs"
-    )
-    background_overscan: float = Field(
-        1.3, ge=1.0, description="wall/floor size relative to what just fills the views"
-    )
-    max_tries_per_object: int = Field(200, ge=1, description="placement attempts per object")
-    # ---- layouts, families, clutter (issue 4)
-    layout: str = Field("room", description="a key of synth.scene.layouts.LAYOUTS: room (wall + support), table, bin")
-    object_families: dict[str, float] = Field(
-        default_factory=lambda: dict(_FAMILIES_DEFAULT),
-        description="object family -> relative weight (keys of synth.scene.families.OBJECT_FAMILIES)",
-    )
-    family_params: dict[str, dict[str, Any]] = Field(
-        default_factory=dict, description="per-family parameters (e.g. mesh_folder: {folder: ...})"
-    )
-    max_overlap: float = Field(
-        0.0, ge=0.0, le=0.9, description="clutter: objects' bounding spheres may interpenetrate by this "
-        "fraction of the sum of their radii (0 = disjoint; meshes may then intersect)",
-    )
-    bin_bottom_z_m: tuple[float, float] = _range_field((1.2, 1.4), "bin layout: depth of the bin's inner bottom")
-    bin_size_m: tuple[float, float] = _range_field((0.4, 0.55), "bin layout: bin width range (height = 0.75 width)")
-    bin_depth_m: tuple[float, float] = _range_field((0.2, 0.3), "bin layout: bin wall depth (along z)")
-    # ---- materials
-    p_munsell: float = Field(0.5, ge=0.0, le=1.0, description="P(Munsell) when not ColorChecker, else smooth random")
-    p_dark: float = Field(0.1, ge=0.0, le=1.0, description="P(dark albedo, max reflectance < 0.05)")
-    p_bright: float = Field(0.1, ge=0.0, le=1.0, description="P(bright albedo, max reflectance 0.9-0.95)")
-    p_conductor: float = Field(0.12, ge=0.0, le=1.0, description="P(metal) per object")
-    p_specular_given_conductor: float = Field(0.25, ge=0.0, le=1.0, description="P(smooth mirror-like metal | metal)")
-    conductor_materials: list[str] = Field(
-        default_factory=lambda: ["Al", "Au", "Cu", "Ag", "Cr"], description="measured metals (Mitsuba IOR data)"
-    )
-    conductor_alpha_range: tuple[float, float] = _range_field((0.02, 0.4), "rough-conductor GGX roughness")
-    p_texture: float = Field(0.25, ge=0.0, le=1.0, description="P(procedural two-reflectance texture)")
-    texture_kinds: list[str] = Field(
-        default_factory=lambda: ["checker", "stripes", "text", "noise"], description="keys of synth.scene.textures.TEXTURE_MASKS"
-    )
-    texture_period_m: tuple[float, float] = _range_field((0.01, 0.1), "texture tile size (log-uniform)")
-    # ---- ambient light
-    ambient_ratio_range: tuple[float, float] | None = Field(
-        (0.02, 0.5), description="ambient/projector ratio of the camera's response (QE-weighted, summed over the "
-        "channels) on a white surface at the reference point (log-uniform; definition in synth.scene.lights): "
-        "0.02 a dim lab, 0.3-0.5 a bright office, > 1 daylight from a window (the default stops at 0.5: brighter "
-        "ambient light needs more render.ambient_spp to keep its Monte Carlo noise below the sensor's, see the "
-        "README's noise budget); None: use ambient_radiance_range_w_m2_sr_nm for a constant environment",
-    )
-    ambient_reference_z_m: float = Field(1.0, gt=0.0, description="depth of the ratio's reference point on the projector axis")
-    ambient_setups: dict[str, float] = Field(
-        default_factory=lambda: {"constant": 2.0, "window": 1.0, "area": 1.0, "spot": 1.0},
-        description="ambient setup -> weight (keys of synth.scene.lights.AMBIENT_SETUPS)",
-    )
-    projector_power_w: tuple[float, float, float] = Field((0.35, 0.45, 0.30), description="from the rig: P_k")
-    projector_image_area_1m_m2: float = Field(0.390625, gt=0.0, description="from the rig: A_1m")
-    projector_centre_m: tuple[float, float, float] = Field((0.0825, 0.0, 0.0), description="from the rig")
-    pattern_mean_drive: tuple[float, float, float] = Field((0.5, 0.5, 0.5), description="from the pattern: a_k")
-    camera_qe: str = Field("camera_qe_imx249_approx", description="from the rig: the QE table the ambient ratio is weighted by")
-    projector_spds: str = Field("projector_led_approx", description="from the rig: the primaries' SPD table")
-
-    @field_validator("object_families", "ambient_setups", "family_params", mode="after")
-    @classmethod
-    def _canonical_order(cls, v: dict, info) -> dict:
-        """A mapping means the same whatever its key order (YAML, ``--set`` and a re-read config
-        may order it differently), so the weighted draws see it in one canonical order: that of
-        the registry (:data:`OBJECT_FAMILIES`, :data:`AMBIENT_SETUPS`; the order of the built-in
-        defaults, so their scenes are those of earlier versions), names it does not hold after
-        them by name (the range check rejects those). The same config and seed give the same scene."""
-        reg = AMBIENT_SETUPS if info.field_name == "ambient_setups" else OBJECT_FAMILIES
-        rank = {name: i for i, name in enumerate(reg)}
-        return dict(sorted(v.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0])))
-
-    @model_validator(mode="after")
-    def _check_ranges(self) -> SceneSamplerConfig:
-        for key in (
-            "z_range_m",
-            "wall_z_m",
-            "floor_y_m",
-            "table_y_m",
-            "table_width_m",
-            "table_near_z_m",
-            "object_size_m",
-            "alpha_range",
-            "ambient_radiance_range_w_m2_sr_nm",
-            "bin_bottom_z_m",
-            "bin_size_m",
-            "bin_depth_m",
-            "conductor_alpha_range",
-            "texture_period_m",
-        ):
-            lo, hi = getattr(self, key)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise ValueError(f"{key}: need finite lo <= hi, got ({lo}, {hi})")
-        if self.min_objects > self.max_objects:
-            raise ValueError(
-                f"min_objects ({self.min_objects}) must not exceed max_objects ({self.max_objects})"
-            )
-        if self.z_range_m[0] <= 0:
-            raise ValueError(
-                f"z_range_m: must be in front of the cameras (> 0), got {self.z_range_m}"
-            )
-        if self.wall_z_m[0] <= self.z_range_m[1]:
-            raise ValueError(
-                f"wall_z_m: the wall {self.wall_z_m} must lie behind the objects' z_range_m "
-                f"{self.z_range_m}"
-            )
-        if self.object_size_m[0] <= 0:
-            raise ValueError(f"object_size_m: sizes must be > 0, got {self.object_size_m}")
-        for key in ("floor_y_m", "table_y_m"):
-            if getattr(self, key)[0] <= 0:
-                raise ValueError(f"{key}: the support must be below the optical axis (y > 0)")
-        if not (0 < self.alpha_range[0] and self.alpha_range[1] <= 1):
-            raise ValueError(f"alpha_range: must lie in (0, 1], got {self.alpha_range}")
-        if self.ambient_radiance_range_w_m2_sr_nm[0] <= 0:
-            raise ValueError("ambient_radiance_range_w_m2_sr_nm: must be > 0 (log-uniform)")
-        if not self.object_kinds:
-            raise ValueError("object_kinds: must not be empty")
-        for i, k in enumerate(self.object_kinds):
-            SHAPE_BUILDERS.get_method(k, key=f"object_kinds.{i}")
-            if k not in CLOSED_SHAPE_KINDS:
-                raise ValueError(f"object_kinds.{i}: {k!r} is not a closed solid")
-        if not self.ambient_illuminants:
-            raise ValueError("ambient_illuminants: must not be empty")
-        for name in self.ambient_illuminants:
-            spectra.illuminant_sd(name)
-        LAYOUTS.get_method(self.layout, key="layout")
-        for key, weights, reg in (("object_families", self.object_families, OBJECT_FAMILIES),
-                                  ("ambient_setups", self.ambient_setups, AMBIENT_SETUPS)):
-            if (not weights or not all(math.isfinite(w) and w >= 0 for w in weights.values())
-                    or not 0 < sum(weights.values()) < math.inf):
-                raise ValueError(f"{key}: need finite non-negative weights with a positive sum, got {weights}")
-            for name in weights:
-                reg.get_method(name, key=key)
-        for name, data in self.family_params.items():
-            family_params(name, data)
-        for i, m in enumerate(self.conductor_materials):
-            if m not in CONDUCTOR_MATERIALS:
-                raise ValueError(f"conductor_materials.{i}: unknown metal {m!r}; choose from {list(CONDUCTOR_MATERIALS)}")
-        if not self.conductor_materials:
-            raise ValueError("conductor_materials: must not be empty")
-        for i, k in enumerate(self.texture_kinds):
-            TEXTURE_MASKS.get_method(k, key=f"texture_kinds.{i}")
-        if self.texture_period_m[0] <= 0:
-            raise ValueError(f"texture_period_m: must be > 0, got {self.texture_period_m}")
-        if self.ambient_ratio_range is not None:
-            lo, hi = self.ambient_ratio_range
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-                raise ValueError(f"ambient_ratio_range: need finite 0 < lo <= hi, got {self.ambient_ratio_range}")
-        if self.bin_depth_m[0] <= 0 or self.bin_size_m[0] <= 0:
-            raise ValueError("bin_size_m, bin_depth_m: must be > 0")
-        return self
-
-
-def sample_scene(cfg: SceneSamplerConfig, seed: int) -> SceneSpec:
+def sample_scene(cfg: SceneSamplerConfig, seed: int, rig: SceneRig | None = None) -> SceneSpec:
     """Draw a random scene, deterministically from ``seed``, with the layout ``cfg.layout``
     (see :mod:`synth.scene.layouts`: background, support, objects from the object families, materials
     from :mod:`synth.scene.materials`, ambient light from :mod:`synth.scene.lights`).
@@ -254,7 +36,7 @@ def sample_scene(cfg: SceneSamplerConfig, seed: int) -> SceneSpec:
     ConfigError
         If ``min_objects`` objects cannot be placed (the config is too tight).
     """
-    return sample_layout_scene(cfg, seed)
+    return sample_layout_scene(cfg, rig if rig is not None else SceneRig.default(), seed)
 
 
 # --------------------------------------------------------------------------------------------

@@ -15,7 +15,6 @@ the right camera at ``(baseline_m, 0, 0)``, y DOWN, z forward along the optical 
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -33,9 +32,8 @@ from pydantic import (
 
 from synth.rig import spectra
 from synth.scene.lights import AmbientLightSpec
-from synth.config_base import StrictModel, validation_error_to_config_error
+from synth.config_base import RegistryName, StrictModel, validation_error_to_config_error
 from synth.errors import ConfigError, InputFileError
-from synth.scene.meshes import CLOSED_SHAPE_KINDS, SHAPE_BUILDERS, validate_shape_params
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -137,7 +135,8 @@ class TextureSpec(StrictModel):
     """A procedural two-reflectance texture (see :mod:`synth.scene.textures`): where the periodic
     mask is 1 the material's reflectance is replaced by ``reflectance_b`` (a ``blendbsdf``)."""
 
-    kind: str = Field(description="a key of synth.scene.textures.TEXTURE_MASKS: checker, stripes, text, noise")
+    kind: RegistryName("synth.scene.textures:TEXTURE_MASKS") = Field(
+        description="a key of synth.scene.textures.TEXTURE_MASKS: checker, stripes, text, noise")
     reflectance_b: SpectrumSpec = Field(description="reflectance where the mask is 1, unitless in [0, 1]")
     period_m: float = Field(gt=0.0, le=100.0, description="tile size in local metres (checker cell = period/2)")
     mapping: Literal["planar", "box", "spherical"] = Field("planar", description="UV mapping of local coordinates")
@@ -145,14 +144,6 @@ class TextureSpec(StrictModel):
     duty: float = Field(0.5, ge=0.0, le=1.0, description="stripes: bar fraction; text: ink density; noise: fraction above 0.5")
     seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the random kinds (text, noise)")
     resolution_px: int = Field(256, ge=2, le=4096, description="mask tile resolution (nearest lookup)")
-
-    @field_validator("kind")
-    @classmethod
-    def _known_kind(cls, v: str) -> str:
-        from synth.scene.textures import TEXTURE_MASKS
-
-        TEXTURE_MASKS.get_method(v)
-        return v
 
     @field_validator("reflectance_b")
     @classmethod
@@ -214,7 +205,7 @@ class ShapeSpec(StrictModel):
     """One shape: a mesh kind with parameters, a pose and a material."""
 
     name: str = Field(description="unique within the scene")
-    kind: str = Field(description="a key of synth.scene.meshes.SHAPE_BUILDERS")
+    kind: RegistryName("synth.scene.meshes:SHAPE_BUILDERS") = Field(description="a key of synth.scene.meshes.SHAPE_BUILDERS")
     params: dict[str, int | float | list[float] | str] = Field(
         default_factory=dict, description="the kind's parameters (metres), see synth.scene.meshes"
     )
@@ -223,12 +214,6 @@ class ShapeSpec(StrictModel):
     )
     material: MaterialSpec
     role: Literal["background", "object"] = "object"
-
-    @field_validator("kind")
-    @classmethod
-    def _known_kind(cls, v: str) -> str:
-        SHAPE_BUILDERS.get_method(v)
-        return v
 
     @field_validator("to_world")
     @classmethod
@@ -240,6 +225,8 @@ class ShapeSpec(StrictModel):
     @classmethod
     def _params_ok(cls, v: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
         if "kind" in info.data:  # an unknown kind is reported on its own
+            from synth.scene.meshes import validate_shape_params
+
             validate_shape_params(info.data["kind"], v, key="")
         return v
 

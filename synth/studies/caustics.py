@@ -466,7 +466,7 @@ def aperture_experiment(room: MirrorRoom | None = None, cases: Sequence[tuple] |
 
     import drjit as dr
 
-    from synth.rig.projector import ProjectorOpticsConfig
+    from synth.rig.lens import ProjectorOpticsConfig
 
     mi = mitsuba()
     r0 = ProjectorOpticsConfig().aperture_radius_m
@@ -950,13 +950,12 @@ def measure_sampled_scenes(cfg: CausticStudyConfig | None = None, overrides: Seq
     mi = mitsuba()
     cfg = cfg or CausticStudyConfig()
     ctx = GenerationContext.build(load_config(None, [f"rig.resolution_scale={cfg.resolution_scale!r}", *overrides]))
-    scfg = ctx.scene_sampler_config()
     white = np.ones((2, 2, 3), dtype=np.float32)
     per_scene: list[dict[str, Any]] = []
     sums: dict[Any, float] = {"direct": 0.0, "caustic": 0.0, "lit": 0, "only": 0, **{t: 0 for t in cfg.thresholds}}
     t0 = time.perf_counter()
     for seed in range(cfg.first_seed, cfg.first_seed + cfg.num_scenes):
-        spec = sample_scene(scfg, seed)
+        spec = sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)
         scene = mi.load_dict(compile_scene(spec, ctx.rig, white, ctx.spectra, "projector", spp=1, max_depth=2,
                                            sampler="independent"))
         images = trace_caustics(scene, spec, ctx.rig, ctx.spectra, cfg)

@@ -59,7 +59,7 @@ import cv2
 import numpy as np
 from pydantic import Field, field_validator
 
-from synth.config_base import StrictModel
+from synth.config_base import RegistryName, StrictModel
 from synth.errors import ConfigError
 from synth.render.compile import (
     PHOTONS_PER_J_AT_REF,
@@ -115,8 +115,8 @@ class GraycodeConfig(StrictModel):
         "grid", description="'grid' = non-jittered stratified sqrt(spp) x sqrt(spp) (the pixel's box integral "
         "without Monte Carlo noise on smooth patterns), or a Mitsuba sampler name",
     )
-    capture: str = Field("sensor", description="frames -> intensities: 'sensor' (sensor + ISP, as generate) or 'ideal' (mean electrons, no noise/mosaic/quantisation)")
-    triangulation: str = Field("stereo", description="'stereo' (left/right column matching, the paper's) or 'projector' (left camera + projector)")
+    capture: RegistryName("synth.studies.graycode:CAPTURE_METHODS") = Field("sensor", description="frames -> intensities: 'sensor' (sensor + ISP, as generate) or 'ideal' (mean electrons, no noise/mosaic/quantisation)")
+    triangulation: RegistryName("synth.studies.graycode:TRIANGULATION_METHODS") = Field("stereo", description="'stereo' (left/right column matching, the paper's) or 'projector' (left camera + projector)")
     min_modulation: float = Field(0.004, gt=0, lt=1, description="decode only where the phase modulation b exceeds this (ISP linear, 1 = raw full scale)")
     dark_modulation: float = Field(0.02, gt=0, lt=1, description="a failure with modulation b below this is classified 'dark'")
     saturation_level: float = Field(0.98, gt=0, le=1, description="white frame at or above this fraction of full scale (raw, 3x3) = 'specular'")
@@ -131,17 +131,6 @@ class GraycodeConfig(StrictModel):
             raise ValueError(f"phase_period_px={v} must be a power of two (4, 8, 16, ...)")
         return v
 
-    @field_validator("capture")
-    @classmethod
-    def _capture(cls, v: str) -> str:
-        CAPTURE_METHODS.get_method(v, key="graycode.capture")
-        return v
-
-    @field_validator("triangulation")
-    @classmethod
-    def _tri(cls, v: str) -> str:
-        TRIANGULATION_METHODS.get_method(v, key="graycode.triangulation")
-        return v
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,7 +201,8 @@ def graycode_sequence(width_px: int, height_px: int, period_px: int, steps: int 
     x = np.arange(width_px, dtype=np.float64)
     phi = 2.0 * np.pi * (x + 0.5) / period_px
     g = binary_to_gray(np.arange(width_px) // half)
-    rows = lambda v: np.ascontiguousarray(np.broadcast_to(v.astype(np.float32), (height_px, width_px)))
+    def rows(v):
+        return np.ascontiguousarray(np.broadcast_to(v.astype(np.float32), (height_px, width_px)))
     basis = {"white": np.ones((height_px, width_px), np.float32), "cos": rows(0.5 + 0.5 * np.cos(phi)), "sin": rows(0.5 + 0.5 * np.sin(phi))}
     frames: dict[str, dict[str, float]] = {"white": {"white": 1.0}, "black": {}}
     for b in range(n_bits):
@@ -787,7 +777,7 @@ def camera_configs(ctx, overrides: dict[str, Any] | None = None):
 
     setups = ctx.camera_setups()
     if overrides:
-        from synth.camera.sensor import SensorConfig
+        from synth.camera.config import SensorConfig
 
         bad = sorted(set(overrides) - set(SensorConfig.model_fields))
         if bad:
@@ -823,7 +813,7 @@ def simulate_graycode(ctx, spec, gc: GraycodeConfig | None = None, seed: int | N
 
 def sweep_keys() -> tuple[str, ...]:
     """The keys :func:`sweep` takes: ``albedo`` and the numeric ``camera.sensor`` fields."""
-    from synth.camera.sensor import SensorConfig
+    from synth.camera.config import SensorConfig
 
     numeric = [n for n, f in SensorConfig.model_fields.items() if f.annotation in (float, int, float | None)]
     return ("albedo", *sorted(numeric))

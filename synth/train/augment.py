@@ -118,7 +118,8 @@ def stereo_flip(s: StereoSample) -> StereoSample:
     """
     if s.disp_right is None or s.valid_right is None:
         raise ConfigError("augment.flip_prob: the stereo flip needs the right view's GT (disp1.pfm and its masks)")
-    f = lambda a: np.ascontiguousarray(a[:, ::-1])
+    def f(a):
+        return np.ascontiguousarray(a[:, ::-1])
     return StereoSample(f(s.right), f(s.left), f(s.disp_right), f(s.valid_right), f(s.disp), f(s.valid))
 
 
@@ -142,7 +143,8 @@ def resize_disparity(disp: np.ndarray, valid: np.ndarray, size_wh: tuple[int, in
 
 def rescale(s: StereoSample, size_wh: tuple[int, int]) -> StereoSample:
     """Resize the pair (bilinear) and its GT (see :func:`resize_disparity`) to (W', H')."""
-    im = lambda a: cv2.resize(a, size_wh, interpolation=cv2.INTER_LINEAR)
+    def im(a):
+        return cv2.resize(a, size_wh, interpolation=cv2.INTER_LINEAR)
     d, v = resize_disparity(s.disp, s.valid, size_wh)
     dr = vr = None
     if s.disp_right is not None and s.valid_right is not None:
@@ -152,7 +154,8 @@ def rescale(s: StereoSample, size_wh: tuple[int, int]) -> StereoSample:
 
 def crop(s: StereoSample, y0: int, x0: int, h: int, w: int) -> StereoSample:
     """The same window of both images and the GT."""
-    c = lambda a: None if a is None else np.ascontiguousarray(a[y0:y0 + h, x0:x0 + w])
+    def c(a):
+        return None if a is None else np.ascontiguousarray(a[y0:y0 + h, x0:x0 + w])
     return StereoSample(c(s.left), c(s.right), c(s.disp), c(s.valid), c(s.disp_right), c(s.valid_right))
 
 

@@ -267,7 +267,8 @@ def network_predictor(model: nn.Module, input_mode: str, device: str | None = No
 
     def predict(folder: Path) -> np.ndarray:
         left, right = load_stored_pair(folder, input_mode)
-        t = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).permute(2, 0, 1)[None].to(device)
+        def t(a):
+            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).permute(2, 0, 1)[None].to(device)
         was_training = model.training
         model.eval()
         with torch.no_grad():

@@ -59,7 +59,7 @@ import numpy as np
 from synth.errors import ConfigError
 from synth.registry import Registry
 
-RENDER_CONFIGS = Path(__file__).resolve().parents[2] / "render_configs"
+
 
 #: Training runs: name -> (source domain, input, label in the table).
 TRAIN_RUNS: dict[str, tuple[str, str, str]] = {
@@ -604,11 +604,13 @@ def study_config(mode: str, **overrides: Any) -> StudyConfig:
 
 
 def _resolve_config(path: str) -> Path:
+    from synth.data import data_dir, preset_path
+
     p = Path(path)
-    if not p.is_file() and (RENDER_CONFIGS / p).is_file():
-        p = RENDER_CONFIGS / p
     if not p.is_file():
-        raise ConfigError(f"study.generate_config: no file {path!r} (nor in {RENDER_CONFIGS})")
+        p = preset_path(path) or p
+    if not p.is_file():
+        raise ConfigError(f"study.generate_config: no file {path!r} (nor a preset in {data_dir('render_configs')})")
     return p
 
 
