@@ -78,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
     if args.save_pred is not None:
         check_output_place(args.save_pred, [("DATASET", args.dataset), ("--pred", args.pred)], "--save-pred")
     if args.pred is not None:
-        predict = lambda folder: read_pfm(prediction_path(args.pred, folder))
+        def predict(folder):
+            return read_pfm(prediction_path(args.pred, folder))
+
         method = {"pred": str(args.pred)}
         result = {**method, **evaluate_split(args.dataset, args.split, predict, max_disp=args.max_disp)}
     else:

@@ -24,6 +24,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output sample folder (must not exist)")
     p.add_argument("--seed", type=int, default=None, help="render/sensor seed (default: the spec's seed)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help="config override")
+    p.add_argument("--set-file", metavar="YAML", type=Path, action="append", default=[], dest="set_files",
+                   help="a config overlay (nested sections or dotted keys, e.g. synth fit's fitted.yaml) merged over "
+                        "the config before --set (repeatable)")
     return p
 
 
@@ -40,12 +43,13 @@ def run(args: argparse.Namespace) -> int:
     from synth.io.outputs import check_output_place
     from synth.render.backend import check_forced_variant
 
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, args.overrides, args.set_files)
     spec = load_scene(args.scene)
     out: Path = args.out
     if out.exists() or out.is_symlink():
         raise ConfigError(f"--out {out} already exists; choose a new folder")
-    check_output_place(out, [("SCENE", args.scene), ("--config", args.config)])
+    check_output_place(out, [("SCENE", args.scene), ("--config", args.config),
+                             *(("--set-file", f) for f in args.set_files)])
     check_forced_variant()
     ctx = GenerationContext.build(cfg)
     seed = spec.seed if args.seed is None else args.seed
