@@ -229,6 +229,10 @@ render:
   # light cancels exactly), and the direct light with the cheap direct integrator at
   # projector_spp; None: one path tracer at projector_spp for both
   projector_indirect_spp: null
+  # emitter and BSDF samples (each, MIS-combined) per camera sample of the ambient pass's direct
+  # light: more shadow rays per camera ray, where the ambient's Monte Carlo noise comes from (the
+  # visibility of the environment and the area lights)
+  ambient_light_samples: 1
   # path length in the ambient pass (2 = direct light only, the default: ambient interreflections
   # are a small, smooth term)
   ambient_max_depth: 2
@@ -432,10 +436,15 @@ export:
   # split in proportion, exact where the reflectance is constant across each LED line, and the
   # split always sums to the pass: 5 channels instead of 9) or 'channels' (two RGB layers, exact)
   primary_split: shares
-  # how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 with an
-  # exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are
-  # developed from the stored precision either way, so sweeps reproduce them bit for bit
-  pass_encoding: half
+  # how the linear passes are stored (synth.io.passes.PASS_ENCODINGS), always in the unit the
+  # files' headers name (1e16 photons s^-1 m^-2 sr^-1): 'half_noise_matched' (float16 rounded to
+  # the coarsest step whose error stays within pass_noise_fraction of the camera's temporal noise:
+  # about a fifth fewer bytes), 'half' (float16, 0.05 % precision) or 'float32'; the images are
+  # developed from the stored values either way, so sweeps reproduce them bit for bit
+  pass_encoding: half_noise_matched
+  # pass_encoding 'half_noise_matched': the RMS rounding error of a stored pass value as a
+  # fraction of the camera's temporal noise at the dataset's exposure cap (shot and dark noise)
+  pass_noise_fraction: 0.1
   # normal{0,1}.exr
   write_normals: true
   # raw{0,1}.png, the 16-bit Bayer mosaic

@@ -83,9 +83,14 @@ class ExportConfig(StrictModel):
         "light is split in proportion, exact where the reflectance is constant across each LED line, and the "
         "split always sums to the pass: 5 channels instead of 9) or 'channels' (two RGB layers, exact)")
     pass_encoding: RegistryName("synth.io.passes:PASS_ENCODINGS") = Field(
-        "half", description="how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 "
-        "with an exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are "
-        "developed from the stored precision either way, so sweeps reproduce them bit for bit")
+        "half_noise_matched", description="how the linear passes are stored (synth.io.passes.PASS_ENCODINGS), "
+        "always in the unit the files' headers name (1e16 photons s^-1 m^-2 sr^-1): 'half_noise_matched' (float16 "
+        "rounded to the coarsest step whose error stays within pass_noise_fraction of the camera's temporal noise: "
+        "about a fifth fewer bytes), 'half' (float16, 0.05 % precision) or 'float32'; the images are developed from "
+        "the stored values either way, so sweeps reproduce them bit for bit")
+    pass_noise_fraction: float = Field(
+        0.1, gt=0.0, le=1.0, description="pass_encoding 'half_noise_matched': the RMS rounding error of a stored "
+        "pass value as a fraction of the camera's temporal noise at the dataset's exposure cap (shot and dark noise)")
     write_normals: bool = Field(True, description="normal{0,1}.exr")
     write_raw: Annotated[bool, POST_RENDER] = Field(True, description="raw{0,1}.png, the 16-bit Bayer mosaic")
     write_ppn: Annotated[bool, POST_RENDER] = Field(True, description="ppn{0,1}.png/.exr, the phase pre-normalized images")

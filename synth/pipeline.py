@@ -19,13 +19,14 @@ import functools
 import json
 import time
 from dataclasses import dataclass
+from typing import Any
 import numpy as np
 
 from synth.camera.isp import ProjectorWhite
 from synth.camera.pipeline import CameraImages, CameraSetup, develop_pair, resolve_illuminant
 from synth.config import GenerateConfig, config_to_dict
 from synth.errors import ConfigError, SynthError
-from synth.io.passes import primary_channel_shares, stored_passes
+from synth.io.passes import PASS_ENCODINGS, PASS_UNIT_PHOTONS, PassNoise, primary_channel_shares, stored_passes
 from synth.render.compile import SpectralInputs
 from synth.render.ground_truth import GroundTruthCheck, check_left_disparity
 from synth.render.passes import RenderedSample, render_sample
@@ -106,6 +107,27 @@ class GenerationContext:
         """The keyword arguments of the projector pass's primary split (``export.primary_split``)."""
         return {"split": self.cfg.export.primary_split, "channel_shares": self.primary_channel_shares}
 
+    def pass_storage(self, camera: int, projector: bool) -> dict[str, Any]:
+        """The keyword arguments of :func:`synth.io.passes.write_pass` / ``stored_passes`` for one
+        camera's pass: the encoding (``export.pass_encoding``), the projector's primary split, and
+        for ``half_noise_matched`` the camera's noise at the dataset's exposure
+        (:meth:`pass_noise`)."""
+        ex = self.cfg.export
+        kw: dict[str, Any] = {"encoding": ex.pass_encoding}
+        if projector:
+            kw.update(self.pass_split())
+        if PASS_ENCODINGS.get_method(ex.pass_encoding, key="export.pass_encoding").needs_noise:
+            kw["noise"] = self.pass_noise(camera)
+        return kw
+
+    def pass_noise(self, camera: int) -> PassNoise:
+        """The temporal noise camera ``camera`` adds to a pass value: mean electrons per stored unit
+        at the exposure cap (``camera.sensor.exposure_s``) through the camera's etendue, and its
+        dark noise (gains of 1, no vignetting or blur: what the pass would give on axis)."""
+        setup = self.camera_setups()[camera]
+        return PassNoise(setup.etendue_m2_sr * setup.sensor.exposure_s * PASS_UNIT_PHOTONS, setup.sensor.dark_noise_e,
+                         self.cfg.export.pass_noise_fraction)
+
     @functools.cached_property
     def projector_image(self) -> np.ndarray:
         """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
@@ -156,8 +178,8 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
     proj, amb = [], []
     for i in range(2):
         prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
-        proj.append(stored_passes(rendered.projector[i], prim, ex.pass_encoding, **ctx.pass_split()))
-        amb.append(stored_passes(rendered.ambient[i], None, ex.pass_encoding))
+        proj.append(stored_passes(rendered.projector[i], prim, **ctx.pass_storage(i, projector=True)))
+        amb.append(stored_passes(rendered.ambient[i], None, **ctx.pass_storage(i, projector=False)))
     illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
                           ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries),

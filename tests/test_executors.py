@@ -4,6 +4,7 @@ the registry, argument errors and Ray as an optional extra."""
 from __future__ import annotations
 
 import hashlib
+import os
 import sys
 from pathlib import Path
 
@@ -118,3 +119,38 @@ def test_mismatched_unit_is_a_failed_outcome_not_a_crash(tmp_path):
     cfg = load_config(None, ["rig.resolution_scale=0.05"])
     o = run_unit(generate_sample, cfg, tmp_path, WorkUnit(0, 12345), retries=1)
     assert not o.ok and o.attempts == 2 and "does not match" in o.error and "Traceback" in o.traceback
+
+
+def test_every_process_renders_with_a_kernel_cache_of_its_own(tmp_path):
+    """Dr.Jit/OptiX processes sharing one kernel-cache directory can fail (drjit #115/#130): each
+    process claims a directory no live process holds, before Dr.Jit starts, and Mitsuba's
+    kernels land there. Three processes at once get three directories; a later one reuses a
+    released slot (a warm cache)."""
+    import subprocess
+    import sys
+    import time
+
+    from synthtest import REPO
+
+    env = {**os.environ, "SYNTH_KERNEL_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(REPO)}
+    env.pop("DRJIT_CACHE_DIR", None)
+    hold = ("import sys, time; from synth.render.backend import claim_kernel_cache_dir; "
+            "print(claim_kernel_cache_dir(), flush=True); time.sleep(float(sys.argv[1]))")
+    procs = [subprocess.Popen([sys.executable, "-c", hold, "4"], env=env, stdout=subprocess.PIPE, text=True)
+             for _ in range(3)]
+    dirs = [p.stdout.readline().strip() for p in procs]
+    for p in procs:
+        p.wait(timeout=60)
+    assert len(set(dirs)) == 3 and all(d.startswith(str(tmp_path / "cache")) for d in dirs), dirs
+    render = ("import os, numpy as np; from synth.render.backend import mitsuba; mi = mitsuba(); "
+              "img = mi.render(mi.load_dict(mi.cornell_box()), spp=1); print(os.environ['DRJIT_CACHE_DIR'])")
+    t0 = time.time()
+    out = subprocess.run([sys.executable, "-c", render], env=env, capture_output=True, text=True, check=True,
+                         timeout=600).stdout.split()[-1]
+    assert out in dirs  # a released slot, reused
+    written = [p for p in Path(out).rglob("*") if p.is_file() and p.stat().st_mtime >= t0 - 1]
+    assert written, f"no kernel was cached in {out}"
+    # the user's own DRJIT_CACHE_DIR is kept
+    mine = subprocess.run([sys.executable, "-c", hold, "0"], env={**env, "DRJIT_CACHE_DIR": str(tmp_path / "mine")},
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert mine == str(tmp_path / "mine")

@@ -590,3 +590,65 @@ def test_a_pass_file_without_its_split_layers_is_refused(tmp_path):
     OpenEXR.File(hdr, {"R": rgb, "G": rgb, "B": rgb, "share_r": rgb}).write(str(tmp_path / "p.exr"))
     with pytest.raises(ValueError, match=r"lacks its layers \['share_g'\]"):
         read_pass(tmp_path / "p.exr")
+
+
+@pytest.mark.parametrize("encoding", ["half", "float32"])
+def test_a_plain_openexr_reader_gets_the_physical_values_in_the_named_unit(tmp_path, encoding):
+    """Read with OpenEXR alone (no synth code): the header names the unit, and the channel values
+    times that unit are the photon radiance written, to the encoding's precision (half: 2^-11
+    relative; float32: one rounding), for every layer (the RGB pass and the primaries' shares).
+    Two passes of very different levels (an ambient and a projector pass) share the unit."""
+    import OpenEXR
+
+    from synth.io.passes import write_pass
+
+    rng = np.random.default_rng(2)
+    levels = {"proj": 3e17, "amb": 2e15}  # photons s^-1 m^-2 sr^-1
+    for name, level in levels.items():
+        total = (level * rng.uniform(0.1, 1.0, (6, 7, 3))).astype(np.float32)
+        prim = (total[None] * np.array([0.3, 0.5, 0.2])[:, None, None, None]).astype(np.float32)
+        shares = np.full((3, 3), 1 / 3)
+        write_pass(tmp_path / f"{name}.exr", total, prim if name == "proj" else None, encoding, "shares", shares)
+        f = OpenEXR.File(str(tmp_path / f"{name}.exr"))
+        header = f.header()
+        assert header["units"].startswith("1e16 photons s^-1 m^-2 sr^-1")
+        unit = float(header["units"].split()[0])
+        assert unit == 1e16
+        assert not any(k.startswith("synth_scale") for k in header)  # no hidden scale
+        ch = f.channels()
+        rgb = ch["RGB"].pixels  # OpenEXR's own grouping of the R, G, B channels
+        tol = 2.0**-11 if encoding == "half" else 1e-7
+        np.testing.assert_allclose(rgb.astype(np.float64) * unit, total, rtol=tol)
+        if name == "proj":
+            np.testing.assert_allclose(ch["share_r"].pixels.astype(np.float64) * unit, prim[0].sum(-1), rtol=tol)
+
+
+def test_noise_matched_passes_round_within_the_camera_noise_and_shrink(tmp_path):
+    """half_noise_matched: over six decades of signal, the RMS rounding error of the stored values is
+    at most the configured fraction of the camera's temporal noise √(e + σ_d²) (e the mean electrons
+    of the value at the noise model's exposure), each value is still a physical value in the pass
+    unit (it differs from plain half only by a rounding), and the files are smaller than plain
+    half. Measured on this field: RMS 0.061 of the noise for 0.1 asked, 29 % fewer bytes."""
+    from synth.io.passes import PASS_UNIT_PHOTONS, PassNoise, read_pass, stored_passes, write_pass
+
+    rng = np.random.default_rng(8)
+    k = 1.47e-12 * 0.05  # electrons per photon s^-1 m^-2 sr^-1: a native 5.86 µm pixel at f/4, 50 ms
+    noise = PassNoise(k * PASS_UNIT_PHOTONS, 7.2, 0.1)
+    # a smooth field over 6 decades of electrons (1e-2 .. 1e4 e-) with 1 % texture, [H, W, 3]
+    e = 10.0 ** rng.uniform(-2, 4.5, (200, 300, 1)) * (1 + 0.01 * rng.standard_normal((200, 300, 3)))
+    total = (e / k).astype(np.float32)
+    got = stored_passes(total, None, "half_noise_matched", noise=noise).total.astype(np.float64) * k
+    plain = stored_passes(total, None, "half").total.astype(np.float64) * k
+    ratio = (got - plain) / np.sqrt(plain + 7.2**2)
+    rms = float(np.sqrt(np.mean(ratio**2)))
+    assert 0.02 < rms <= 0.1, rms
+    for lo, hi in ((1e-2, 1), (1, 100), (100, 1e4), (1e4, 4e4)):  # within the budget at every level
+        band = (plain >= lo) & (plain < hi)
+        assert np.sqrt(np.mean(ratio[band] ** 2)) <= 0.1
+    write_pass(tmp_path / "m.exr", total, None, "half_noise_matched", noise=noise)
+    write_pass(tmp_path / "h.exr", total, None, "half")
+    np.testing.assert_array_equal(read_pass(tmp_path / "m.exr").total, stored_passes(total, None, "half_noise_matched",
+                                                                                    noise=noise).total)
+    assert (tmp_path / "m.exr").stat().st_size < 0.9 * (tmp_path / "h.exr").stat().st_size
+    with pytest.raises(ValueError, match="needs the camera's noise"):
+        stored_passes(total, None, "half_noise_matched")

@@ -89,8 +89,8 @@ def scene_noise(ctx, spec, seed: int, reference: bool = True) -> dict[str, Any]:
     def develop(r, sensor_seed: int, noise: bool) -> np.ndarray:
         s = setups[0] if noise else dataclasses.replace(setups[0], sensor=setups[0].sensor.model_copy(update={"noise": False}))
         prim = r.projector_primaries[0] if ex.write_projector_primaries else None
-        p = stored_passes(r.projector[0], prim, ex.pass_encoding, **ctx.pass_split())
-        a = stored_passes(r.ambient[0], None, ex.pass_encoding)
+        p = stored_passes(r.projector[0], prim, **ctx.pass_storage(0, projector=True))
+        a = stored_passes(r.ambient[0], None, **ctx.pass_storage(0, projector=False))
         return develop_camera(p.total, a.total, s, ctx.cfg.ppn, illum, temporal_noise_rng(sensor_seed, 0),
                               p.primaries, 0.25, r.gt[0].depth_m).ppn.phase_rad.astype(np.float64)
 

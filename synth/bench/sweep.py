@@ -81,10 +81,9 @@ def _fabricate_dataset(root: Path, seed: int = 0) -> Path:
         # each primary's light split into the camera channels in its shares (a neutral plane)
         prim = (np.clip(light, 0, None).transpose(2, 0, 1)[..., None] * shares[:, None, None, :]).astype(np.float32)
         amb = AMBIENT_PHOTONS * (0.8 + 0.4 * (u / WIDTH_PX))[..., None] * np.array([0.9, 1.0, 0.8])
-        ex = cfg.export
         write_pass(folder / f"proj{i}.exr", prim.astype(np.float64).sum(axis=0).astype(np.float32), prim,
-                   ex.pass_encoding, **ctx.pass_split())
-        write_pass(folder / f"amb{i}.exr", amb.astype(np.float32), None, ex.pass_encoding)
+                   **ctx.pass_storage(i, projector=True))
+        write_pass(folder / f"amb{i}.exr", amb.astype(np.float32), None, **ctx.pass_storage(i, projector=False))
         disp = rig.depth_to_disparity(depth).astype(np.float32)
         write_pfm(folder / f"disp{i}.pfm", disp)
         write_exr(folder / f"depth{i}.exr", {"Z": depth})

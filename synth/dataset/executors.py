@@ -112,6 +112,9 @@ def set_render_threads(threads: int) -> None:
     """Dr.Jit's thread pool size for this process (before its first render)."""
     if _THREADS_SET and _THREADS_SET[0] == threads:
         return
+    from synth.render.backend import claim_kernel_cache_dir
+
+    claim_kernel_cache_dir()  # before Dr.Jit starts: this worker's own kernel cache
     import drjit
 
     drjit.set_thread_count(int(threads))

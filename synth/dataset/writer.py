@@ -221,8 +221,8 @@ def write_sample_files(
             write_exr(folder / f"normal{i}.exr", {"normal": gt.normal.astype(np.float32)})
         if ex.write_linear_passes:
             prim = rendered.projector_primaries[i] if (ex.write_projector_primaries and rendered.projector_primaries) else None
-            write_pass(folder / f"proj{i}.exr", rendered.projector[i], prim, ex.pass_encoding, **ctx.pass_split())
-            write_pass(folder / f"amb{i}.exr", rendered.ambient[i], None, ex.pass_encoding)
+            write_pass(folder / f"proj{i}.exr", rendered.projector[i], prim, **ctx.pass_storage(i, projector=True))
+            write_pass(folder / f"amb{i}.exr", rendered.ambient[i], None, **ctx.pass_storage(i, projector=False))
     write_images(folder, images, ex.write_raw, ex.write_ppn, ex.ppn_exr_precision == "half")
     vmin, vmax = _disparity_bounds(rendered.gt[0].disparity_px)
     write_calib(

@@ -10,12 +10,30 @@ across each LED line); ``channels`` stores them per channel as ``primary_r``, ``
 both the blue primary is the remainder, so the split always sums to ``RGB``. Sweeps re-scale the
 primaries (DLP colour sequence, per-primary gains) without a render.
 
+**Units.** Every pass of every dataset is stored in one unit, named in each file's header
+(attribute ``units``): :data:`PASS_UNIT_NAME`, i.e. QE-weighted photon radiance in units of
+:data:`PASS_UNIT_PHOTONS` = 10¹⁶ photons s⁻¹ m⁻² sr⁻¹. A plain OpenEXR reader gets the physical
+values in that unit; there is no hidden scale (round two's files carried a power-of-two scale per
+layer in ``synth_scale_*``; :func:`read_pass` still reads them). The unit puts the passes of the
+presets at 1-10³ (a white plane at 1 m under the default projector: about 70), inside the range
+of a half float (6·10⁻⁸ to 65 504, i.e. up to 6.5·10²⁰ photons s⁻¹ m⁻² sr⁻¹, which saturates a native
+pixel at f/4 within 33 µs).
+
 Encodings (:data:`PASS_ENCODINGS`, ``export.pass_encoding``):
 
-* ``float32``: exact (round one's files);
-* ``half``: float16 with a power-of-two scale per layer (stored in the header, so exact), i.e.
-  a relative precision of 2⁻¹¹ = 0.05 %, far below the shot noise of any pixel the sensor can
-  resolve (1 % at 10 000 e⁻); about half the bytes.
+* ``float32``: lossless to one float32 rounding of the division by the unit;
+* ``half``: float16 in the pass unit, a relative precision of 2⁻¹¹ = 0.05 % (RMS 0.03 %), far
+  below the shot noise of any pixel the sensor resolves (0.56 % at the 32 400 e⁻ full well, so
+  ≤ 0.05x the temporal noise); half the bytes. Values beyond the half range are clamped to it
+  (an exposure that short saturates every pixel there anyway);
+* ``half_noise_matched``: ``half``, with each value rounded to the coarsest float16 step whose
+  rounding error (RMS ``step/√12``) stays within :attr:`PassNoise.fraction` of the camera's
+  temporal noise ``√(e + σ_d²)`` at the dataset's exposure (``e``: the mean electrons the value
+  gives at the exposure cap ``camera.sensor.exposure_s`` through the camera's etendue): the low
+  mantissa bits that only the shot noise would fill are zero, so the files compress by about a
+  fifth, and they stay physical values in the pass unit that any EXR reader reads. A sweep to a
+  longer exposure or a wider aperture than the dataset's raises the ratio as the square root of
+  the extra light.
 
 ``synth generate`` develops its images from exactly what these functions give back
 (:func:`stored_passes`), so a sweep of the files reproduces them bit for bit.
@@ -35,10 +53,14 @@ import OpenEXR
 from synth.errors import InputFileError
 from synth.registry import Registry
 
-__all__ = ["PASS_ENCODINGS", "PRIMARY_SPLITS", "StoredPass", "primary_channel_shares", "read_pass", "stored_passes", "write_pass"]
+__all__ = ["PASS_ENCODINGS", "PRIMARY_SPLITS", "PassNoise", "StoredPass", "round_to_noise", "primary_channel_shares", "read_pass", "stored_passes", "write_pass"]
 
 F32Array = npt.NDArray[np.float32]
-_HALF_MAX = 60000.0  # below float16's 65504, with room for rounding up
+_HALF_MAX = 65504.0  # the largest finite float16
+
+#: The unit of every stored pass, in photons s^-1 m^-2 sr^-1, and its name in the files' headers.
+PASS_UNIT_PHOTONS = 1e16
+PASS_UNIT_NAME = "1e16 photons s^-1 m^-2 sr^-1 (QE-weighted photon radiance per camera channel R, G, B)"
 
 
 @dataclass(frozen=True)
@@ -51,40 +73,77 @@ class StoredPass:
 
 
 @dataclass(frozen=True)
+class PassNoise:
+    """The camera noise a ``half_noise_matched`` pass is matched to: ``e_per_unit`` mean electrons
+    per stored unit (etendue x exposure cap x :data:`PASS_UNIT_PHOTONS`), the temporal dark noise
+    ``dark_noise_e`` (e- rms) and the allowed RMS rounding error as a ``fraction`` of the temporal
+    noise."""
+
+    e_per_unit: float
+    dark_noise_e: float
+    fraction: float = 0.1
+
+
+@dataclass(frozen=True)
 class PassEncoding:
-    """``encode(layer float32 [H, W, 3]) -> (stored array, header attributes)`` and its inverse."""
+    """``encode(layer float32 [H, W, 3] in photons s^-1 m^-2 sr^-1, noise) -> stored array in the
+    pass unit`` and ``decode(stored) -> float32 photons s^-1 m^-2 sr^-1``."""
 
-    encode: Callable[[np.ndarray], tuple[np.ndarray, float | None]]
-    decode: Callable[[np.ndarray, float | None], F32Array]
-
-
-def _f32_encode(a: np.ndarray) -> tuple[np.ndarray, None]:
-    return np.ascontiguousarray(a, dtype=np.float32), None
+    encode: Callable[[np.ndarray, PassNoise | None], np.ndarray]
+    decode: Callable[[np.ndarray], F32Array]
+    needs_noise: bool = False
 
 
-def _f32_decode(a: np.ndarray, scale: float | None) -> F32Array:
-    return np.ascontiguousarray(a, dtype=np.float32)
+def _to_unit(a: np.ndarray) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64) / PASS_UNIT_PHOTONS
 
 
-def _half_scale(a: np.ndarray) -> float:
-    m = float(np.max(np.abs(a))) if a.size else 0.0
-    if not math.isfinite(m) or m == 0.0:
-        return 1.0
-    return float(2.0 ** math.ceil(math.log2(m / _HALF_MAX)))  # a power of two: exact in the header
+def _from_unit(a: np.ndarray) -> F32Array:
+    return (np.asarray(a, dtype=np.float64) * PASS_UNIT_PHOTONS).astype(np.float32)
 
 
-def _half_encode(a: np.ndarray) -> tuple[np.ndarray, float]:
-    s = _half_scale(a)
-    return (np.asarray(a, dtype=np.float64) / s).astype(np.float16), s
+def _f32_encode(a: np.ndarray, noise: PassNoise | None = None) -> np.ndarray:
+    return np.ascontiguousarray(_to_unit(a), dtype=np.float32)
 
 
-def _half_decode(a: np.ndarray, scale: float | None) -> F32Array:
-    return (a.astype(np.float32) * np.float32(1.0 if scale is None else scale)).astype(np.float32)
+def _half_encode(a: np.ndarray, noise: PassNoise | None = None) -> np.ndarray:
+    return np.clip(_to_unit(a), -_HALF_MAX, _HALF_MAX).astype(np.float16)
+
+
+def round_to_noise(h: np.ndarray, noise: PassNoise) -> np.ndarray:
+    """Round float16 values ``h`` (pass units) to the coarsest binary step ``2^n x`` their float16
+    spacing that is at most ``fraction · √12 · √(e + σ_d²) / e_per_unit``, nearest, ties away
+    from zero; the result is float16 with the dropped mantissa bits zero.
+
+    >>> h = np.array([0.0, 1.0, 70.0, 3000.0], np.float16)
+    >>> r = round_to_noise(h, PassNoise(e_per_unit=100.0, dark_noise_e=7.2))
+    >>> bool(r[0] == 0 and abs(float(r[2]) - 70.0) <= 0.1 * 12**0.5 * (7000 + 7.2**2) ** 0.5 / 100)
+    True
+    """
+    x = h.astype(np.float64)
+    e = np.maximum(x, 0.0) * noise.e_per_unit
+    allowed = noise.fraction * math.sqrt(12.0) * np.sqrt(e + noise.dark_noise_e**2) / noise.e_per_unit
+    bits = h.view(np.uint16).astype(np.int64)
+    exponent = (bits >> 10) & 0x1F
+    spacing = np.where(exponent > 0, np.ldexp(1.0, exponent - 25), 2.0**-24)  # float16 ulp at x
+    with np.errstate(divide="ignore"):
+        drop = np.clip(np.floor(np.log2(np.maximum(allowed / spacing, 1e-300))), 0, 10).astype(np.int64)
+    magnitude, sign = bits & 0x7FFF, bits & 0x8000
+    half_step = np.where(drop > 0, np.left_shift(1, np.maximum(drop - 1, 0)), 0)
+    rounded = np.minimum(((magnitude + half_step) >> drop) << drop, 0x7BFF)  # never past the largest finite
+    return (sign | rounded).astype(np.uint16).view(np.float16)
+
+
+def _noise_matched_encode(a: np.ndarray, noise: PassNoise | None) -> np.ndarray:
+    if noise is None:
+        raise ValueError("the half_noise_matched pass encoding needs the camera's noise (PassNoise)")
+    return round_to_noise(_half_encode(a), noise)
 
 
 PASS_ENCODINGS: Registry[PassEncoding] = Registry("pass encoding")
-PASS_ENCODINGS.add("float32", PassEncoding(_f32_encode, _f32_decode))
-PASS_ENCODINGS.add("half", PassEncoding(_half_encode, _half_decode))
+PASS_ENCODINGS.add("float32", PassEncoding(_f32_encode, _from_unit))
+PASS_ENCODINGS.add("half", PassEncoding(_half_encode, _from_unit))
+PASS_ENCODINGS.add("half_noise_matched", PassEncoding(_noise_matched_encode, _from_unit, needs_noise=True))
 
 
 @dataclass(frozen=True)
@@ -153,27 +212,32 @@ def _split_of(split: str, key: str) -> PrimarySplit:
 
 
 def stored_passes(total: np.ndarray, primaries: np.ndarray | None, encoding: str, split: str = "channels",
-                  channel_shares: np.ndarray | None = None) -> StoredPass:
+                  channel_shares: np.ndarray | None = None, noise: PassNoise | None = None) -> StoredPass:
     """What :func:`read_pass` returns for a file :func:`write_pass` writes from these arrays
     (the encoding's rounding, the split's reconstruction), without the file."""
     enc = PASS_ENCODINGS.get_method(encoding, key="export.pass_encoding")
-    t = enc.decode(*enc.encode(total))
+    t = enc.decode(enc.encode(total, noise))
     if primaries is None:
         return StoredPass(t, None)
     sp = _split_of(split, "export.primary_split")
-    layers = {n: enc.decode(*enc.encode(a)) for n, a in sp.encode(primaries).items()}
+    layers = {n: enc.decode(enc.encode(a, noise)) for n, a in sp.encode(primaries).items()}
     return StoredPass(t, sp.decode(t, layers, channel_shares))
 
 
 def write_pass(path: str | os.PathLike[str], total: np.ndarray, primaries: np.ndarray | None, encoding: str,
-               split: str = "channels", channel_shares: np.ndarray | None = None) -> None:
+               split: str = "channels", channel_shares: np.ndarray | None = None,
+               noise: PassNoise | None = None) -> None:
     """Write a pass file (ZIP compression; identical input gives identical bytes). The header
-    records the encoding, each layer's scale, the primary split and its channel shares."""
+    records the unit, the encoding (and the noise it is matched to), the primary split and its
+    channel shares."""
     from synth.io.exr import channel_names
 
     enc = PASS_ENCODINGS.get_method(encoding, key="export.pass_encoding")
     header: dict = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                    "synth_pass_encoding": encoding}
+                    "synth_pass_encoding": encoding, "units": PASS_UNIT_NAME}
+    if enc.needs_noise and noise is not None:
+        header["synth_pass_noise"] = (f"rounding RMS <= {noise.fraction:g} x sqrt(e + {noise.dark_noise_e:g}^2) "
+                                      f"at {noise.e_per_unit!r} e- per unit")
     layers: dict[str, np.ndarray] = {"RGB": np.asarray(total)}
     if primaries is not None:
         sp = _split_of(split, "export.primary_split")
@@ -185,15 +249,29 @@ def write_pass(path: str | os.PathLike[str], total: np.ndarray, primaries: np.nd
             header["synth_primary_channel_shares"] = " ".join(repr(float(x)) for x in np.ravel(channel_shares))
     channels: dict[str, np.ndarray] = {}
     for layer, a in layers.items():
-        stored, scale = enc.encode(np.asarray(a))
-        if scale is not None:
-            header[f"synth_scale_{layer}"] = float(scale)
+        stored = enc.encode(np.asarray(a), noise)
         if stored.ndim == 2:
             channels[layer] = np.ascontiguousarray(stored)
             continue
         for name, c in zip(channel_names(layer, 3), range(3)):
             channels[name] = np.ascontiguousarray(stored[..., c])
     OpenEXR.File(header, channels).write(os.fspath(path))
+
+
+def _decode_layer(stored: np.ndarray, header: dict, layer: str) -> F32Array:
+    """A stored layer in photons s^-1 m^-2 sr^-1: in the unit its header names (``units``, whose
+    first word is the unit in photons s^-1 m^-2 sr^-1: exact in the text, where an EXR float
+    attribute would round it to 32 bits); round two's files: times their per-layer power-of-two
+    ``synth_scale_<layer>``; round one's plain float32 files: already in photons."""
+    units = header.get("units")
+    if units is not None:
+        try:
+            unit = float(str(units).split()[0])
+        except (ValueError, IndexError):
+            raise InputFileError(f"pass layer {layer}: the header's units {units!r} do not start with a number") from None
+        return (np.asarray(stored, dtype=np.float64) * unit).astype(np.float32)
+    scale = header.get(f"synth_scale_{layer}")
+    return (stored.astype(np.float32) * np.float32(1.0 if scale is None else scale)).astype(np.float32)
 
 
 def read_pass(path: str | os.PathLike[str]) -> StoredPass:
@@ -206,7 +284,7 @@ def read_pass(path: str | os.PathLike[str]) -> StoredPass:
         raise InputFileError(f"{name}: a pass file holds an RGB layer, got {sorted(layers)}")
     header = OpenEXR.File(name).header()
     encoding = str(header.get("synth_pass_encoding", "float32"))
-    enc = PASS_ENCODINGS.get_method(encoding, key=f"{name}: synth_pass_encoding")
+    PASS_ENCODINGS.get_method(encoding, key=f"{name}: synth_pass_encoding")
     split = header.get("synth_primary_split")
     if split is None:  # round two's files: channels when the layers are there
         split = "channels" if all(n in layers for n in CHANNEL_LAYERS) else None
@@ -215,7 +293,7 @@ def read_pass(path: str | os.PathLike[str]) -> StoredPass:
     missing = [n for n in wanted if n not in layers]
     if missing:
         raise InputFileError(f"{name}: the pass file lacks its layers {missing}")
-    decoded = {k: enc.decode(layers[k], header.get(f"synth_scale_{k}")) for k in wanted}
+    decoded = {k: _decode_layer(layers[k], header, k) for k in wanted}
     total = decoded.pop("RGB")
     if sp is None:
         return StoredPass(total, None)

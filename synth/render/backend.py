@@ -4,6 +4,16 @@ Nothing here runs at import time. :func:`mitsuba` returns the ``mitsuba`` module
 set, choosing it on first use: ``cuda_ad_spectral`` when a CUDA GPU is usable,
 ``llvm_ad_spectral`` when a libLLVM >= 16 is found, ``scalar_spectral`` otherwise (about 10x
 slower). ``SYNTH_VARIANT`` forces a variant.
+
+**One kernel cache per process.** Dr.Jit caches compiled kernels on disk (``~/.drjit`` by default),
+and OptiX keeps its cache database there too; processes sharing one cache directory can fail
+(``OPTIX_ERROR_DISK_CACHE_DATABASE_ERROR``, drjit issues #115 and #130). Before Dr.Jit starts,
+:func:`claim_kernel_cache_dir` gives each process a cache directory of its own,
+``<base>/<host>-<slot>``, where ``<slot>`` is the first slot whose lock file no other live process
+holds (an ``flock`` kept for the process's life), so a pool worker or a Ray worker reuses a warm
+cache of an earlier run but never shares one with a running process. ``DRJIT_CACHE_DIR`` set by
+the user is kept as it is; ``SYNTH_KERNEL_CACHE`` sets the base (default
+``$XDG_CACHE_HOME/synth/drjit``, i.e. ``~/.cache/synth/drjit``).
 """
 
 from __future__ import annotations
@@ -86,6 +96,56 @@ def find_libllvm(min_major: int = MIN_LLVM_MAJOR) -> str | None:
     return best[1] if best else None
 
 
+#: how many cache slots one host may hold (more processes than this render without a disk cache)
+MAX_CACHE_SLOTS = 256
+_CLAIMED: list = []  # [(path, open lock file)] of this process
+
+
+def kernel_cache_base() -> Path:
+    """Where the per-process kernel caches live (``$SYNTH_KERNEL_CACHE``, else the XDG cache)."""
+    env = os.environ.get("SYNTH_KERNEL_CACHE", "").strip()
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "synth" / "drjit"
+
+
+def claim_kernel_cache_dir() -> str | None:
+    """Set ``DRJIT_CACHE_DIR`` to a kernel-cache directory no other live process uses (see the
+    module docstring) and return it; the user's own ``DRJIT_CACHE_DIR`` is kept. Idempotent;
+    call it before Dr.Jit is imported. None (Dr.Jit's default) when no slot can be claimed."""
+    import fcntl
+    import socket
+
+    if _CLAIMED:
+        return str(_CLAIMED[0][0])
+    if os.environ.get("DRJIT_CACHE_DIR"):
+        return os.environ["DRJIT_CACHE_DIR"]
+    host = re.sub(r"[^A-Za-z0-9_.-]", "_", socket.gethostname()) or "host"
+    base = kernel_cache_base()
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    for slot in range(MAX_CACHE_SLOTS):
+        lock = base / f"{host}-{slot}.lock"
+        try:
+            fh = open(lock, "a")  # noqa: SIM115 - held open for the process's life
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        path = base / f"{host}-{slot}"
+        path.mkdir(exist_ok=True)
+        _CLAIMED.append((path, fh))
+        os.environ["DRJIT_CACHE_DIR"] = str(path)
+        return str(path)
+    return None
+
+
 def _cuda_available() -> bool:
     if os.environ.get("SYNTH_NO_CUDA"):
         return False
@@ -94,7 +154,9 @@ def _cuda_available() -> bool:
 
 @lru_cache(maxsize=1)
 def mitsuba() -> ModuleType:
-    """Import Mitsuba with a spectral variant set (chosen once per process)."""
+    """Import Mitsuba with a spectral variant set (chosen once per process), with a kernel cache
+    of this process's own (:func:`claim_kernel_cache_dir`)."""
+    claim_kernel_cache_dir()
     forced = os.environ.get("SYNTH_VARIANT")
     llvm = find_libllvm()
     if llvm:

@@ -496,13 +496,14 @@ def ambient_illuminant_shape(spec, spectra: SpectralInputs) -> np.ndarray:
     return np.interp(spectra.wavelength_nm, wl, s)
 
 
-def integrator_dict(light: LightPass, max_depth: int) -> dict[str, Any]:
+def integrator_dict(light: LightPass, max_depth: int, light_samples: int = 1) -> dict[str, Any]:
     """``max_depth`` 2 (direct light only) uses the ``direct`` integrator, about 3.5x cheaper per
     sample than ``path`` at depth 3 here; the projector is a delta light that BSDF samples can
-    never hit, so its direct pass takes emitter samples only."""
+    never hit, so its direct pass takes emitter samples only. ``light_samples``: emitter and BSDF
+    samples per camera sample (MIS-combined), for the ambient pass's area-like lights."""
     if max_depth <= 2:
-        return {"type": "direct", "hide_emitters": True, "emitter_samples": 1,
-                "bsdf_samples": 0 if light == "projector" else 1}
+        return {"type": "direct", "hide_emitters": True, "emitter_samples": int(light_samples),
+                "bsdf_samples": 0 if light == "projector" else int(light_samples)}
     return {"type": "path", "max_depth": int(max_depth), "hide_emitters": True}
 
 
@@ -529,6 +530,7 @@ def compile_scene(
     projector_filter: str = "nearest",
     ambient_spectral: str = "channel",
     crop_px: tuple[int, int, int, int] | None = None,
+    light_samples: int = 1,
 ) -> dict[str, Any]:
     """Scene dict for one light pass, with the sensors of :func:`sensor_dicts` for the pass's
     renders (:func:`light_pass_renders`). ``meshes`` are ``(vertices, faces, normals_or_None)``
@@ -537,7 +539,7 @@ def compile_scene(
     mi = mitsuba()
     if meshes is None:
         meshes = build_meshes(spec)
-    scene: dict[str, Any] = {"type": "scene", "integrator": integrator_dict(light, max_depth)}
+    scene: dict[str, Any] = {"type": "scene", "integrator": integrator_dict(light, max_depth, light_samples)}
     renders = light_pass_renders(spec, spectra, light, projector_spectral, ambient_spectral)
     for i, sd in enumerate(sensor_dicts(rig, spectra, renders, spp, sampler, lenses, crop_px)):
         scene[f"sensor_{i:02d}"] = sd

@@ -53,6 +53,10 @@ class RenderConfig(StrictModel):
         "this sample count (the path tracer at projector_max_depth minus the path tracer at depth 2, same seed: "
         "the direct light cancels exactly), and the direct light with the cheap direct integrator at "
         "projector_spp; None: one path tracer at projector_spp for both")
+    ambient_light_samples: int = Field(
+        1, ge=1, le=64, description="emitter and BSDF samples (each, MIS-combined) per camera sample of the ambient "
+        "pass's direct light: more shadow rays per camera ray, where the ambient's Monte Carlo noise comes from "
+        "(the visibility of the environment and the area lights)")
     ambient_max_depth: int = Field(
         2, ge=2, le=64, description="path length in the ambient pass (2 = direct light only, the default: ambient interreflections are a small, smooth term)"
     )

@@ -166,7 +166,7 @@ def render_sample(
     if has_ambient:
         scenes["ambient"] = mi.load_dict(
             compile_scene(spec, rig, None, spectra, "ambient", spp=cfg.ambient_spp, max_depth=cfg.ambient_max_depth,
-                          sampler=cfg.sampler, **common)
+                          sampler=cfg.sampler, light_samples=cfg.ambient_light_samples, **common)
         )
     timing["load_s"] = time.perf_counter() - t0
     zeros = [np.zeros((c.height_px, c.width_px, 3), np.float32) for c in rig.cameras]
