@@ -8,8 +8,11 @@ to its high byte. :func:`write_png_u16` is for our own data (e.g. raw DN), never
 
 Masks follow Middlebury's ``mask0nocc.png``, which their loaders read as ``imread(...) == 255``.
 
-Compression is fixed (:data:`PNG_COMPRESSION_LEVEL`) so the bytes depend only on the pixels
-(and the zlib build).
+Compression is fixed (:data:`PNG_COMPRESSION_LEVEL`, :data:`PNG_STRATEGY`) so the bytes depend
+only on the pixels (and the zlib build). zlib's run-length strategy at level 9 beats its default
+string matching on our images and is faster (measured on a 1920x1200 sample: im0.png 2.41 MB
+instead of 2.78 at level 3, ppn0.png 3.62 instead of 3.95, raw0.png 3.24 instead of 3.23, masks
+8 kB instead of 20; about half the encoding time).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from synth.io.text import read_bytes_file
 
 __all__ = [
     "PNG_COMPRESSION_LEVEL",
+    "PNG_STRATEGY",
     "check_png_complete",
     "read_png",
     "write_mask_png",
@@ -35,7 +39,9 @@ __all__ = [
 ]
 
 #: zlib level for every PNG we write (0-9); fixed so output bytes are reproducible.
-PNG_COMPRESSION_LEVEL: Final[int] = 3
+PNG_COMPRESSION_LEVEL: Final[int] = 9
+#: zlib strategy for every PNG we write: run-length encoding (see the module docstring).
+PNG_STRATEGY: Final[int] = cv2.IMWRITE_PNG_STRATEGY_RLE
 _PNG_SIGNATURE: Final[bytes] = b"\x89PNG\r\n\x1a\n"
 #: The last 12 bytes of every complete PNG: a zero-length IEND chunk and its CRC.
 _PNG_IEND: Final[bytes] = b"\x00\x00\x00\x00IEND\xaeB`\x82"
@@ -46,7 +52,7 @@ def _encode(path: str | os.PathLike[str], image: np.ndarray) -> None:
     ok, buf = cv2.imencode(
         ".png",
         np.ascontiguousarray(image),
-        [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION_LEVEL],
+        [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION_LEVEL, cv2.IMWRITE_PNG_STRATEGY, PNG_STRATEGY],
     )
     if not ok:
         raise OSError(
