@@ -132,16 +132,18 @@ def check_memory(estimate: MemoryEstimate) -> None:
 
 #: Bytes per camera pixel of each file group of a sample (both views), from the sizes of a
 #: full-resolution ``paper.yaml`` sample (1920x1200, 90.9 MB; README "Cost of a paper-sized
-#: dataset"). Tiny renders compress worse (a 96x60 sample measured 56 B/px), so the estimate is
-#: low rather than high: a run is refused only when it certainly does not fit.
+#: dataset"), cut by the later encodings at their largest reported saving (PNGs at zlib level 9:
+#: images -13 %, PPN -8 %, masks -60 %; ``half_noise_matched`` passes -30 %). Tiny renders
+#: compress worse (a 96x60 sample measured 350 kB, 61 B/px), so the estimate is low rather than
+#: high: a run is refused only when it certainly does not fit.
 DISK_BYTES_PER_PIXEL = {
-    "linear_passes": 17.5,  # proj*.exr (with the primaries' split) 8.98 + amb*.exr 8.51
+    "linear_passes": 12.2,  # proj*.exr (with the primaries' split) + amb*.exr: (8.98 + 8.51) x 0.7
     "disparity": 8.0,  # disp0/1.pfm: float32, exact
-    "ppn": 7.08,  # ppn*.exr 4.56 + ppn*.png 2.52
+    "ppn": 6.88,  # ppn*.exr 4.56 + ppn*.png 2.52 x 0.92
     "raw": 2.17,
-    "images": 1.78,
+    "images": 1.55,  # 1.78 x 0.87
     "normals": 1.5,
-    "depth_masks": 1.45,
+    "depth_masks": 1.0,
 }
 #: Bytes per sample that do not scale with the pixels (meta.json, scene.yaml, calib.txt; measured
 #: 36 KB on a 96x60 sample).

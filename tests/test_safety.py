@@ -293,8 +293,8 @@ def test_generate_on_a_full_disk(tiny_world, tmp_path, capsys) -> None:
         argv = ["generate", "--config", str(tiny_world["cfg"]), "--out", str(ds), "--workers", "1", "--no-progress"]
         assert main([*argv, "--num", "1"]) == 0
         before = snapshot(ds / "samples")
-        # room for the up-front estimate of a sample (257 kB, estimated low on purpose: it is made
-        # of full-resolution file sizes) but not for the sample itself (358 kB measured)
+        # room for the up-front estimate of a sample (228 kB, estimated low on purpose: it is made
+        # of full-resolution file sizes) but not for the sample itself (350 kB measured)
         disk.fill(300_000)
         capsys.readouterr()
         assert main([*argv, "--num", "2", "--resume"]) == 1
