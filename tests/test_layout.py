@@ -265,3 +265,17 @@ def test_cli_import_finder_sees_every_form(tmp_path):
                  "import importlib\nimportlib.import_module('synth.cli')\n__import__('synth.cli')\n")
     lines = {int(x.split(":")[1]) for x in _cli_imports(f)}
     assert lines == {1, 2, 3, 5, 6}
+
+
+def test_the_cli_starts_without_torch_mitsuba_or_colour_science():
+    """`synth --version`, `synth --help` and every command's parser import none of torch, Mitsuba,
+    Dr.Jit, colour-science, trimesh, OpenCV or Ray: the commands import them when they run."""
+    import subprocess
+    import sys
+
+    code = ("import sys, synth.cli as c; p = c.build_parser(); "
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
+    loaded = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                cwd=SYNTH.parent).stdout.split())
+    heavy = loaded & {"torch", "mitsuba", "drjit", "colour", "trimesh", "cv2", "ray", "scipy"}
+    assert not heavy, sorted(heavy)

@@ -9,8 +9,7 @@ from typing import Any
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from synth.train.loop import TrainConfig
-    from synth.train.models import MODELS
+    from synth.train.config import TrainConfig
 
     p = subparsers.add_parser(
         "train",
@@ -31,7 +30,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     dflt = lambda name: d[name].default  # noqa: E731
     # Options default to None so that --resume can tell what was given: a resumed run keeps its
     # config, changes what may change (--steps, --val-every, --ckpt-every) and refuses the rest.
-    p.add_argument("--model", default=None, help=f"a registered model: {', '.join(sorted(MODELS))} (default: small)")
+    p.add_argument("--model", default=None, help="a model of synth.train.models.MODELS (default: small); a wrong name "
+                   "is answered with the list")
     p.add_argument("--model-kwargs", metavar="JSON", default=None,
                    help='model keyword arguments, e.g. \'{"aggregation": "3d"}\' (default: none)')
     p.add_argument("--split", choices=["train", "val", "test"], default=None, help="training split (default: train)")
