@@ -236,14 +236,82 @@ def config_from_dict(data: Mapping[str, Any], source: str = "") -> GenerateConfi
         raise ConfigError(f"{source}: {exc}" if source else str(exc)) from None
 
 
-def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> GenerateConfig:
-    """Read, override and validate a config (``None`` = all defaults). An error that the file
-    alone has names the file; one that only the overrides bring names the ``--set`` values."""
+def read_overlay(path: str | Path) -> dict[str, Any]:
+    """A config overlay file (``--set-file``): a YAML mapping of dotted keys
+    (``camera.sensor.gain_dn_per_e: 0.12``) or nested sections, or both, as plain nested data.
+    A key given twice (dotted and nested) is an error naming the file and the key."""
+    from synth.io.text import read_yaml_file
+
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(f"--set-file {str(p)!r}: no such file")
+    data = read_yaml_file(p, "--set-file YAML")
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"--set-file {p}: the top level must be a mapping of config keys, got {type(data).__name__}")
+    out: dict[str, Any] = {}
+
+    def put(parts: list[str], value: Any) -> None:
+        cur = out
+        for q in parts[:-1]:
+            nxt = cur.setdefault(q, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"--set-file {p}: {'.'.join(parts)}: {q!r} is given as a value and as a section")
+            cur = nxt
+        if parts[-1] in cur:
+            raise ConfigError(f"--set-file {p}: {'.'.join(parts)}: given twice")
+        cur[parts[-1]] = value
+
+    def walk(prefix: list[str], node: dict[str, Any]) -> None:
+        for key, value in node.items():
+            if not isinstance(key, str) or not key.strip("."):
+                raise ConfigError(f"--set-file {p}: keys must be config key names, got {key!r}")
+            parts = prefix + [q for q in key.split(".") if q]
+            if isinstance(value, dict) and value:
+                walk(parts, value)
+            else:
+                put(parts, value)
+
+    walk([], data)
+    return out
+
+
+def deep_merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``overlay`` merged in: sections merge key by key, any other value replaces."""
+    out = dict(base)
+    for key, value in overlay.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def load_config(path: str | Path | None, overrides: Sequence[str] = (),
+                set_files: Sequence[str | Path] = ()) -> GenerateConfig:
+    """Read, overlay, override and validate a config (``None`` = all defaults). ``set_files``
+    (``--set-file``) are YAML overlays of dotted or nested keys, deep-merged in order over the
+    file, before the ``--set`` overrides. An error that the file alone has names the file; one
+    that only the overlays or the overrides bring names them."""
     data = read_yaml(path) if path is not None else {}
     source = str(path) if path is not None else "<defaults>"
-    if not overrides:
+    if not overrides and not set_files:
         return config_from_dict(data, source)
-    merged = apply_overrides(data, overrides)
+    layered = data
+    for f in set_files:
+        layered = deep_merge(layered, read_overlay(f))
+    if set_files:
+        try:
+            config_from_dict(layered, "")
+        except ConfigError as exc:
+            config_from_dict(data, source)  # the file's own error first, if it has one
+            over = f" (over {source})" if path is not None else ""
+            names = ", ".join(f"--set-file {f}" for f in set_files)
+            raise ConfigError(f"{names}{over}: {exc}") from None
+    if not overrides:
+        return config_from_dict(layered, "")
+    merged = apply_overrides(layered, overrides)
     try:
         return config_from_dict(merged, "")
     except ConfigError as exc:

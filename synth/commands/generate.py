@@ -37,6 +37,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="finish an interrupted dataset in DIR with its own config.yaml (or the same --config)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set render.ambient_spp=64 (repeatable)")
+    p.add_argument("--set-file", metavar="YAML", action="append", default=[], dest="set_files", type=Path,
+                   help="a YAML overlay of config keys (dotted or nested), deep-merged over --config before --set, "
+                        "e.g. the fitted.yaml of `synth fit` (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="validate the config and print the plan; render nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     from synth.dataset.executors import EXECUTORS, available_cores
@@ -65,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     if config_path is None and args.resume and (args.out / "config.yaml").is_file():
         config_path = args.out / "config.yaml"  # the dataset's own config: what --resume must reproduce
         print(f"config: {config_path} (the dataset's own; --config overrides it)")
-    cfg = load_config(config_path, overrides)
+    cfg = load_config(config_path, overrides, args.set_files)
     if args.num < 0:
         raise ConfigError(f"--num must be >= 0, got {args.num}")
     EXECUTORS.get_method(args.executor, key="--executor")

@@ -24,6 +24,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", type=Path, required=True, help="output sample folder (must not exist)")
     p.add_argument("--seed", type=int, default=None, help="render/sensor seed (default: the spec's seed)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides", help="config override")
+    p.add_argument("--set-file", metavar="YAML", action="append", default=[], dest="set_files", type=Path,
+                   help="a YAML overlay of config keys (dotted or nested), deep-merged over --config before --set "
+                        "(repeatable)")
     return p
 
 
@@ -37,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from synth.render.ground_truth import require_passed
     from synth.scene.spec import load_scene
 
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, args.overrides, args.set_files)
     spec = load_scene(args.scene)
     out: Path = args.out
     if out.exists() or out.is_symlink():
