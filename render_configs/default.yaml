@@ -39,7 +39,8 @@ rig:
       model: gamma
       # exponent of model 'gamma' (or one per primary)
       gamma: 2.2
-      # spectra/ table (columns drive,r,g,b) of model 'lut'
+      # model 'lut': a spectra/ table (columns drive,r,g,b), or the rows [drive, r, g, b] inline
+      # (0..1, rising from [0, 0, 0, 0] to [1, 1, 1, 1]; linear interpolation between rows)
       lut: projector_response_dlp_approx
       # full white / full black per primary; black level = 1/contrast_ratio (inf-like large
       # values: no black level)

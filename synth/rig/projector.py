@@ -59,6 +59,7 @@ __all__ = [
     "drive_to_emission",
     "emission_to_drive",
     "load_response_lut",
+    "response_lut",
     "sequence_gains",
 ]
 
@@ -111,10 +112,31 @@ def load_response_lut(name: str) -> tuple[np.ndarray, np.ndarray]:
         raise ConfigError(f"{path}: a response table has the columns drive,r,g,b; got {header_cols}")
     a = np.asarray(rows, dtype=np.float64)
     drive, light = a[:, 0], a[:, 1:4]
-    if (a.shape[0] < 2 or np.any(np.diff(drive) <= 0) or np.any(np.diff(light, axis=0) < 0)
+    _check_lut_rows(drive, light, str(path))
+    drive.setflags(write=False)
+    light.setflags(write=False)
+    return drive, light
+
+
+LutRows = tuple[tuple[float, float, float, float], ...]
+
+
+def _check_lut_rows(drive: np.ndarray, light: np.ndarray, where: str) -> None:
+    if (drive.shape[0] < 2 or np.any(np.diff(drive) <= 0) or np.any(np.diff(light, axis=0) < 0)
             or abs(drive[0]) > 1e-12 or abs(drive[-1] - 1) > 1e-12
             or np.any(np.abs(light[0]) > 1e-12) or np.any(np.abs(light[-1] - 1) > 1e-12)):
-        raise ConfigError(f"{path}: the response must rise monotonically from (0, 0) to (1, 1) in every primary")
+        raise ConfigError(f"{where}: the response must rise monotonically from (0, 0) to (1, 1) in every primary")
+
+
+@functools.lru_cache(maxsize=8)
+def response_lut(lut: str | LutRows) -> tuple[np.ndarray, np.ndarray]:
+    """(drive [N], light [N, 3]) of ``rig.projector.response.lut``: a table name in ``spectra/``
+    (:func:`load_response_lut`) or inline rows ``(drive, r, g, b)`` (as ``synth fit`` writes a
+    measured curve into its ``fitted.yaml``)."""
+    if isinstance(lut, str):
+        return load_response_lut(lut)
+    a = np.asarray(lut, dtype=np.float64)
+    drive, light = a[:, 0].copy(), a[:, 1:4].copy()
     drive.setflags(write=False)
     light.setflags(write=False)
     return drive, light
@@ -126,8 +148,8 @@ PROJECTOR_RESPONSES.add("gamma", ResponseModel(
     lambda p, cfg, k: np.power(np.clip(p, 0.0, 1.0), _gamma_of(cfg, k)),
     lambda y, cfg, k: np.power(np.clip(y, 0.0, 1.0), 1.0 / _gamma_of(cfg, k))))
 PROJECTOR_RESPONSES.add("lut", ResponseModel(
-    lambda p, cfg, k: np.interp(p, load_response_lut(cfg.lut)[0], load_response_lut(cfg.lut)[1][:, k]),
-    lambda y, cfg, k: np.interp(y, load_response_lut(cfg.lut)[1][:, k], load_response_lut(cfg.lut)[0])))
+    lambda p, cfg, k: np.interp(p, response_lut(cfg.lut)[0], response_lut(cfg.lut)[1][:, k]),
+    lambda y, cfg, k: np.interp(y, response_lut(cfg.lut)[1][:, k], response_lut(cfg.lut)[0])))
 
 
 class ProjectorResponseConfig(StrictModel):
@@ -135,7 +157,9 @@ class ProjectorResponseConfig(StrictModel):
 
     model: str = Field("gamma", description="a key of PROJECTOR_RESPONSES: linear, gamma, lut")
     gamma: float | tuple[float, float, float] = Field(2.2, description="exponent of model 'gamma' (or one per primary)")
-    lut: str = Field("projector_response_dlp_approx", description="spectra/ table (columns drive,r,g,b) of model 'lut'")
+    lut: str | LutRows = Field("projector_response_dlp_approx", description="model 'lut': a spectra/ table "
+                               "(columns drive,r,g,b), or the rows [drive, r, g, b] inline (0..1, rising from "
+                               "[0, 0, 0, 0] to [1, 1, 1, 1]; linear interpolation between rows)")
     contrast_ratio: float = Field(1000.0, ge=1.0, description="full white / full black per primary; "
                                   "black level = 1/contrast_ratio (inf-like large values: no black level)")
     gain: tuple[float, float, float] = Field((1.0, 1.0, 1.0), description="per-primary gain of the light "
@@ -161,6 +185,19 @@ class ProjectorResponseConfig(StrictModel):
         vals = v if isinstance(v, tuple) else (v,)
         if not all(math.isfinite(g) and 0.2 <= g <= 5.0 for g in vals):
             raise ValueError(f"gamma must lie in [0.2, 5], got {v}")
+        return v
+
+    @field_validator("lut")
+    @classmethod
+    def _lut_rows(cls, v):  # noqa: ANN001, ANN206
+        if isinstance(v, tuple):
+            a = np.asarray(v, dtype=np.float64)
+            if not np.all(np.isfinite(a)):
+                raise ValueError("lut rows must be finite")
+            try:
+                _check_lut_rows(a[:, 0], a[:, 1:4], "lut")
+            except ConfigError as exc:
+                raise ValueError(str(exc).removeprefix("lut: ")) from None
         return v
 
     @field_validator("gain")
