@@ -29,9 +29,10 @@ ALLOWED: dict[str, set[str]] = {
     "dataset": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset"},
     "studies": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "train"},
     "train": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "train"},
-    "bench": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "bench", "train"},
+    "fit": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "fit"},
+    "bench": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "bench", "train", "fit"},
     "commands": {"rig", "scene", "render", "camera", "config", "pipeline", "dataset", "studies", "train", "commands",
-                 "bench"},
+                 "bench", "fit"},
     "cli": {"commands", "cli"},
 }
 #: Modules any stage may import (they import nothing but each other).
