@@ -379,6 +379,15 @@ def bench_caustics_section(tmp: Path, quick: bool) -> list[Row]:
     return rows
 
 
+@BENCHMARKS.register("fit")
+def bench_fit_section(tmp: Path, quick: bool) -> list[Row]:
+    """``synth fit`` round trip at default.yaml over 5 seeds (2 with --quick): per-parameter worst and
+    median errors against issue 23's targets, and the time of simulate + fit (closure on the first seed)."""
+    from synth.bench.fit import round_trip, summary_rows
+
+    return summary_rows(round_trip(tmp / "fit", list(range(2 if quick else 5)), "render_configs/default.yaml"))
+
+
 @BENCHMARKS.register("gpu")
 def bench_gpu(tmp: Path, quick: bool) -> list[Row]:
     """The full-resolution table with cuda_ad_spectral, where a CUDA GPU is present."""

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -129,8 +128,6 @@ def protocol_summary(template, settings) -> str:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    import yaml
-
     from synth.config import config_to_dict, load_config, save_config
     from synth.fit.captures import write_captures
     from synth.fit.parameters import draw_truth
@@ -184,7 +181,6 @@ def run_simulate(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}: {len(caps.captures)} captures (raw/, rgb/), captures.yaml, truth.yaml, config.yaml "
           f"({info.renders} renders, {info.total_s:.0f} s: render {info.render_s:.0f} s, optics {info.optics_s:.0f} s, "
           f"sensor+ISP {info.sensor_s:.0f} s)")
-    _ = yaml
     return 0
 
 
@@ -223,7 +219,6 @@ def run_fit(args: argparse.Namespace) -> int:
             "timing_s": {"fit": t_fit, **({"closure": clos["_cost"]["total_s"]} if clos else {})}}
     with atomic_output_dir(args.out, "--out") as tmp:
         data = write_fit_outputs(tmp, outcome, meta, clos, truth)
-    n_fit = sum(1 for e in data["estimates"].values() if e["fitted"] and e["in_fitted_yaml"])
     print(f"wrote {args.out}: fitted.yaml ({len(outcome.overlay)} keys), fit.json, report.md; "
           f"{len(data['left_out'])} parameters not fitted" + (f" ({', '.join(sorted(data['left_out']))})"
                                                             if data["left_out"] else ""))
@@ -231,5 +226,4 @@ def run_fit(args: argparse.Namespace) -> int:
         bad = [k for k, r in data["round_trip"].items() if r["fitted"] and r["met"] is False]
         print("round trip against truth.yaml: " + ("every fitted parameter within its target" if not bad else
                                                    "outside the target: " + ", ".join(bad)))
-    _ = (n_fit, sys)
     return 0
