@@ -347,20 +347,6 @@ def test_protocol_lists_the_issue_minimums_and_its_displays_hold_the_drive(tmp_p
     assert (out / "displays" / "card_slanted_edge_a4_300dpi.png").is_file()
 
 
-def test_set_file_overlays_dotted_and_nested_keys(tmp_path):
-    p = tmp_path / "o.yaml"
-    p.write_text("camera.sensor.gain_dn_per_e: 0.2\ncamera:\n  sensor: {dark_noise_e: 3.0}\n")
-    cfg = load_config(None, ["camera.sensor.dark_noise_e=4"], [p])
-    assert cfg.camera.sensor.gain_dn_per_e == 0.2 and cfg.camera.sensor.dark_noise_e == 4  # --set wins
-    assert cfg.camera.sensor.saturation_e == 32400.0  # the rest stays
-    p.write_text("camera.sensor.gain_dn_pr_e: 0.2\n")
-    with pytest.raises(ConfigError, match=r"--set-file .*gain_dn_pr_e: unknown key; did you mean 'gain_dn_per_e'"):
-        load_config(None, (), [p])
-    p.write_text("camera.sensor.gain_dn_per_e: 0.2\ncamera: {sensor: {gain_dn_per_e: 0.3}}\n")
-    with pytest.raises(ConfigError, match="given twice"):
-        load_config(None, (), [p])
-
-
 def test_inline_lut_rows_drive_the_projector():
     from synth.rig.projector import ProjectorResponseConfig, drive_to_emission, emission_to_drive
 

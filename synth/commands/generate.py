@@ -37,9 +37,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="finish an interrupted dataset in DIR with its own config.yaml (or the same --config)")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help="override a config value, e.g. --set render.ambient_spp=64 (repeatable)")
-    p.add_argument("--set-file", metavar="YAML", action="append", default=[], dest="set_files", type=Path,
-                   help="a YAML overlay of config keys (dotted or nested), deep-merged over --config before --set, "
-                        "e.g. the fitted.yaml of `synth fit` (repeatable)")
+    p.add_argument("--set-file", metavar="YAML", type=Path, action="append", default=[], dest="set_files",
+                   help="a config overlay (nested sections or dotted keys, e.g. synth fit's fitted.yaml) merged over "
+                        "the config before --set (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="validate the config and print the plan; render nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     from synth.dataset.executors import EXECUTORS, available_cores

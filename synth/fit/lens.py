@@ -231,9 +231,9 @@ def _erf_edge(u: np.ndarray, v: np.ndarray, y: np.ndarray, centre, a0: float, le
     hi, lo = np.percentile(y, 95), np.percentile(y, 5)
 
     def model(p):
-        a, rho, w, l, d = p
+        a, rho, w, light, dark = p
         s = (u - centre[0]) * np.cos(a) + (v - centre[1]) * np.sin(a) - rho
-        return d + (l - d) * 0.5 * special.erfc(s / (math.sqrt(2) * abs(w) + 1e-9))
+        return dark + (light - dark) * 0.5 * special.erfc(s / (math.sqrt(2) * abs(w) + 1e-9))
 
     r = optimize.least_squares(lambda p: (model(p) - y) / np.sqrt(np.maximum(y, 1.0)), [a0, 0.0, 0.8, hi, lo])
     if levels:
@@ -272,7 +272,7 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
     def residuals(p: np.ndarray) -> np.ndarray:
         sig, n, focus = float(p[0]), float(p[1]), float(p[2])
         out = []
-        for z, a, rho, s, u, v, y, wts in data:
+        for z, a, _rho, s, u, v, y, wts in data:
             k = lens_kernel(ctx, max(sig, 0.0), n, focus, z, cw)
             out.append(_depth_residual(s, u, v, y, wts, edge_spread(s, k, a))[0])
         return np.concatenate(out)

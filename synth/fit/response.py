@@ -135,7 +135,7 @@ def response_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
         sigma = c["sigma"] / max(full, 1e-12)
         inner = (d > 0) & (d < 1)
 
-        def cost(g: float) -> float:
+        def cost(g: float, f=f, d=d, inner=inner) -> float:
             return float(np.sum((f[inner] - d[inner] ** g) ** 2))
 
         r = optimize.minimize_scalar(cost, bounds=(0.2, 5.0), method="bounded", options={"xatol": 1e-7})

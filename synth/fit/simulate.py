@@ -35,7 +35,7 @@ import numpy as np
 from synth.camera.isp import process_raw
 from synth.camera.optics import optical_image, optics_plan
 from synth.camera.sensor import crosstalk_matrix, passes_to_electrons, simulate_raw
-from synth.config import GenerateConfig, config_from_dict, config_to_dict, deep_merge
+from synth.config import GenerateConfig, config_from_dict, config_to_dict, merge_into, nest
 from synth.fit.captures import Capture, CapturesFile
 from synth.fit.protocol import ProtocolSettings, captures_template, fringe_drive, fringe_name
 from synth.rig.projector import drive_to_emission
@@ -53,14 +53,10 @@ FLAT_SPP = 64
 
 def apply_overlay(cfg: GenerateConfig, overlay: dict[str, Any]) -> GenerateConfig:
     """``cfg`` with a dotted-key overlay merged in (as ``--set-file`` does)."""
-    nested: dict[str, Any] = {}
+    data = config_to_dict(cfg)
     for key, value in overlay.items():
-        cur = nested
-        parts = key.split(".")
-        for p in parts[:-1]:
-            cur = cur.setdefault(p, {})
-        cur[parts[-1]] = value
-    return config_from_dict(deep_merge(config_to_dict(cfg), nested), "")
+        merge_into(data, nest(key.split("."), value))
+    return config_from_dict(data, "")
 
 
 def window_px(width_px: int, height_px: int) -> tuple[int, int, int, int]:
