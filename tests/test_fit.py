@@ -34,6 +34,7 @@ SCALE = ["rig.resolution_scale=0.1"]
 TRUTH = {
     "gain_dn_per_e": 0.2, "dark_noise_e": 6.0, "black_level_dn": 32.0, "saturation_e": 16000.0,
     "dsnu_e": 2.0, "prnu_pct": 1.0, "dark_current_e_per_s": 10.0, "contrast_ratio": 800.0,
+    "row_noise_e": 0.6, "column_noise_e": 0.4,
     # charge-conserving mixing: columns sum to 1
     "mixing": np.array([[0.95, 0.03, 0.01], [0.04, 0.94, 0.03], [0.01, 0.03, 0.96]]),
 }
@@ -62,13 +63,15 @@ def channel_shares() -> np.ndarray:
 
 
 class NumpyCamera:
-    """EMVA 1288's linear camera: Poisson shot noise, PRNU and DSNU patterns, Gaussian read noise,
-    clip at the full well, gain, black level, rounding; RGGB Bayer."""
+    """EMVA 1288's linear camera: Poisson shot noise, PRNU and DSNU patterns (with row and column
+    offsets), Gaussian read noise, clip at the full well, gain, black level, rounding; RGGB Bayer."""
 
     def __init__(self, rng: np.random.Generator) -> None:
         self.rng = rng
         self.prnu = 1.0 + TRUTH["prnu_pct"] / 100.0 * rng.standard_normal((H, W))
-        self.dsnu = TRUTH["dsnu_e"] * rng.standard_normal((H, W))
+        self.dsnu = (TRUTH["dsnu_e"] * rng.standard_normal((H, W))
+                     + TRUTH["row_noise_e"] * rng.standard_normal((H, 1))
+                     + TRUTH["column_noise_e"] * rng.standard_normal((1, W)))
         self.site = np.zeros((H, W), int)
         self.site[0::2, 1::2] = 1
         self.site[1::2, 0::2] = 1
@@ -151,13 +154,16 @@ def test_independent_numpy_camera_round_trip(numpy_fit):
     folder, out = numpy_fit
     e = out.estimates()
     val = {k: v["value"] for k, v in e.items() if v["fitted"]}
-    # targets of issue 23; measured on this 192x120 frame (seed 5): K 0.13 %, σ_d 0.2 %, black
-    # 0.004 DN, DSNU 1.4 %, PRNU 0.8 %, gamma 0.03 %, crosstalk 4e-4, LUT 0.03 %, contrast 0.3 %
+    # targets of issue 23; measured on this 192x120 frame at seeds 5, 6, 7: K <= 0.8 %, σ_d <= 1.1 %,
+    # black <= 0.02 DN, DSNU <= 0.8 %, PRNU <= 1.0 %, gamma <= 0.09 %, crosstalk <= 3e-4, contrast <= 0.5 %
     assert val["camera.sensor.gain_dn_per_e"] == pytest.approx(TRUTH["gain_dn_per_e"], rel=0.02)
     assert val["camera.sensor.dark_noise_e"] == pytest.approx(TRUTH["dark_noise_e"], rel=0.05)
     assert val["camera.sensor.black_level_dn"] == pytest.approx(TRUTH["black_level_dn"], abs=0.5)
     assert val["camera.sensor.dsnu_e"] == pytest.approx(TRUTH["dsnu_e"], rel=0.10)
     assert val["camera.sensor.prnu_pct"] == pytest.approx(TRUTH["prnu_pct"], rel=0.10)
+    # no target in the issue; 120 rows and 192 columns: measured within 13 % at seeds 5-7
+    assert val["camera.sensor.row_noise_e"] == pytest.approx(TRUTH["row_noise_e"], rel=0.25)
+    assert val["camera.sensor.column_noise_e"] == pytest.approx(TRUTH["column_noise_e"], rel=0.25)
     assert val["camera.sensor.saturation_e"] == pytest.approx(TRUTH["saturation_e"], rel=0.02)
     assert val["camera.sensor.dark_current_e_per_s"] == pytest.approx(TRUTH["dark_current_e_per_s"], rel=0.10)
     assert val["rig.projector.response.contrast_ratio"] == pytest.approx(TRUTH["contrast_ratio"], rel=0.10)

@@ -103,8 +103,18 @@ def summary_rows(res: dict[str, Any]) -> list[Row]:
     return rows
 
 
+def to_markdown(rows: list[Row], note: str) -> str:
+    lines = [f"# synth fit round trip\n\n{note}\n", "| figure | value | unit | target | note |",
+             "| --- | ---: | --- | --- | --- |"]
+    for r in rows:
+        v = r["value"]
+        vs = f"{v:.3g}" if isinstance(v, float) else str(v)
+        lines.append(f"| {r['name']} | {vs} | {r.get('unit', '')} | {r.get('target', '')} | {r.get('note', '')} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
-    from synth.bench.run import machine_info, to_markdown
+    import platform
 
     ap = argparse.ArgumentParser(prog="python -m synth.bench.fit", description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=5)
@@ -120,7 +130,10 @@ def main(argv: list[str] | None = None) -> int:
                      overrides=args.overrides)
     rows = summary_rows(res)
     (args.out / "fit_round_trip.json").write_text(json.dumps({"rows": rows, **res}, indent=1, default=str))
-    (args.out / "fit_round_trip.md").write_text(to_markdown(rows, machine_info()))
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    note = (f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; load average at "
+            f"the end {load}; config {res['config']}, seeds {[s['seed'] for s in res['seeds']]}.")
+    (args.out / "fit_round_trip.md").write_text(to_markdown(rows, note))
     print((args.out / "fit_round_trip.md").read_text())
     return 0
 

@@ -147,6 +147,10 @@ for _p in (
                  "(no target)"),
     FitParameter("camera.sensor.dsnu_e", "sensor", "e- rms", "dark signal non-uniformity (spatial, from the "
                  "dark stack)", _u(0.5, 4.0), _rel("camera.sensor.dsnu_e"), 0.10, "±10 %"),
+    FitParameter("camera.sensor.row_noise_e", "sensor", "e- rms", "row fixed-pattern noise (the row means of the "
+                 "dark stack)", _u(0.1, 0.8), _rel("camera.sensor.row_noise_e"), None, "(no target)"),
+    FitParameter("camera.sensor.column_noise_e", "sensor", "e- rms", "column fixed-pattern noise (the column means of "
+                 "the dark stack)", _u(0.1, 0.8), _rel("camera.sensor.column_noise_e"), None, "(no target)"),
     FitParameter("camera.sensor.prnu_pct", "sensor", "%", "photo-response non-uniformity (spatial, from the "
                  "grey stack, high-passed)", _u(0.3, 1.5), _rel("camera.sensor.prnu_pct"), 0.10, "±10 %"),
     FitParameter("camera.sensor.crosstalk_matrix", "crosstalk", "", "3x3 channel mixing (column sums 1) from "

@@ -14,10 +14,13 @@ Per Bayer sub-plane, over a centred region (half the frame in each direction):
   (with darks at one exposure only, ``b = μ_y.dark`` and the dark current is not fitted);
 * saturation: the plateau of the overexposed frames, ``(y_sat − b) / K`` (every pixel of the
   region must sit on it);
-* DSNU and PRNU: the spatial variance of the mean of L frames, high-passed (the frame minus its
-  5x5 box mean, which removes the illumination's slow fall-off and divides a white pattern's
-  variance by 1 − 1/25), less the temporal part (the per-pixel variance over the stack, over L);
-  ``DSNU = s_dark / K``, ``PRNU = √(s²_grey − s²_dark) / (μ_grey − μ_dark)``.
+* DSNU, row and column noise: the mean of the L dark frames split into row offsets, column
+  offsets and a pixel residual (a two-way layout), each variance less its share of the temporal
+  noise (the per-pixel variance over the stack, over L), over K;
+* PRNU: the spatial variance of the mean of L grey frames, high-passed (the frame minus its 5x5
+  box mean, which removes the illumination's slow fall-off and divides a white pattern's variance
+  by 1 − 1/25), less the temporal part and less the dark frame's fixed pattern high-passed alike:
+  ``PRNU = √(s²_grey − s²_dark) / (μ_grey − μ_dark)``.
 
 References
 ----------
@@ -69,6 +72,22 @@ def _spatial(stack: np.ndarray) -> tuple[float, float, float]:
     return float(mean_img.mean()), _highpass_var(mean_img), temporal
 
 
+def _row_column_split(stack: np.ndarray) -> dict[str, float]:
+    """The mean of L dark frames [L, nr, nc] as a two-way layout: row offsets, column offsets and a
+    pixel residual (DN² each, the temporal part of the mean removed from the pixel term):
+    ``E[Σ R²] = s²_pix (nr − 1)(nc − 1)`` for the residual R of the row and column means, and the row
+    means' variance is ``s²_row + s²_pix/nc`` (columns alike)."""
+    n_frames, nr, nc = stack.shape
+    mean = stack.mean(axis=0)
+    temporal = float(stack.var(axis=0, ddof=1).mean()) if n_frames > 1 else 0.0
+    r, c, g = mean.mean(axis=1), mean.mean(axis=0), float(mean.mean())
+    resid = mean - r[:, None] - c[None, :] + g
+    pix_total = float(np.sum(resid**2) / ((nr - 1) * (nc - 1)))
+    return {"pixel_dn2": pix_total - temporal / n_frames, "row_dn2": float(np.var(r, ddof=1)) - pix_total / nc,
+            "column_dn2": float(np.var(c, ddof=1)) - pix_total / nr, "rows": nr, "columns": nc,
+            "frames": n_frames, "temporal_dn2": temporal}
+
+
 def sensor_statistics(cs: CaptureSet, ctx: FitContext, results) -> dict[str, Any]:
     spec = cs.spec
     roi = plane_roi((spec.height_px, spec.width_px), 0.5, 0.5)
@@ -95,6 +114,9 @@ def sensor_statistics(cs: CaptureSet, ctx: FitContext, results) -> dict[str, Any
         var = temporal if d[p].shape[0] >= 3 else float(0.5 * np.var(a - b))
         dark[p] = {"mean": float(d[p].mean()), "var": var, "spatial_var": s_hp,
                    "temporal_var": temporal, "frames": int(d[p].shape[0])}
+    # the fixed pattern of the mean dark frame split into rows, columns and pixels (EMVA 1288 4.0)
+    stack = np.stack([cs.frame(c) for c in ref])
+    fpn = _row_column_split(stack)
     # dark mean against exposure
     by_t: dict[float, list] = {}
     for c in darks:
@@ -151,8 +173,8 @@ def sensor_statistics(cs: CaptureSet, ctx: FitContext, results) -> dict[str, Any
         for p in PLANES:
             m, s_hp, temporal = _spatial(g[p])
             grey[p] = {"mean": m, "spatial_var": s_hp, "temporal_var": temporal, "frames": int(g[p].shape[0])}
-    return {"t_ref_s": t_ref, "dark": dark, "dark_vs_exposure": dark_vs_t, "saturation": sat, "ptc": points,
-            "grey": grey, "full_scale_dn": spec.full_scale_dn}
+    return {"t_ref_s": t_ref, "dark": dark, "dark_fpn": fpn, "dark_vs_exposure": dark_vs_t, "saturation": sat,
+            "ptc": points, "grey": grey, "full_scale_dn": spec.full_scale_dn}
 
 
 def sensor_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
@@ -237,15 +259,28 @@ def sensor_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
                                                                           if sat["adc_limited"] else "")))
     else:
         est.append(not_fitted("camera.sensor.saturation_e", "needs overexposed frames (kind saturation)", "e-"))
+    # the dark fixed pattern as the grey stack sees it (high-passed per plane), subtracted from the grey's
     dsnu_dn2 = {p: dark[p]["spatial_var"] - dark[p]["temporal_var"] / dark[p]["frames"] for p in PLANES}
-    if min(dark[p]["frames"] for p in PLANES) < 4:
-        est.append(not_fitted("camera.sensor.dsnu_e", "needs at least 4 dark frames at the reference exposure", "e-"))
+    fpn = st["dark_fpn"]
+    if fpn["frames"] < 4:
+        for key in ("camera.sensor.dsnu_e", "camera.sensor.row_noise_e", "camera.sensor.column_noise_e"):
+            est.append(not_fitted(key, "needs at least 4 dark frames at the reference exposure", "e-"))
     else:
-        per = np.sqrt(np.maximum(np.array(list(dsnu_dn2.values())), 0.0)) / k
-        dsnu = float(np.sqrt(max(np.mean(list(dsnu_dn2.values())), 0.0)) / k)
-        est.append(Estimate("camera.sensor.dsnu_e", dsnu, float(np.std(per) / 2), float(np.std(per)), "e- rms",
-                            overlay={"camera.sensor.dsnu_e": dsnu},
-                            note="high-passed spatial variance of the mean dark frame less its temporal part"))
+        n_px = fpn["rows"] * fpn["columns"]
+        for key, part, count in (("camera.sensor.dsnu_e", "pixel_dn2", n_px), ("camera.sensor.row_noise_e", "row_dn2",
+                                                                             fpn["rows"]),
+                                 ("camera.sensor.column_noise_e", "column_dn2", fpn["columns"])):
+            var = max(fpn[part], 0.0)
+            val = float(np.sqrt(var) / k)
+            # a variance from `count` independent values: relative std sqrt(2/count) (halved for the rms)
+            total = var + (fpn["pixel_dn2"] + fpn["temporal_dn2"] / fpn["frames"]) / (n_px / count if part != "pixel_dn2"
+                                                                                    else 1.0)
+            sigma = float(np.sqrt(2.0 / count) * total / (2.0 * max(np.sqrt(var), 1e-12)) / k)
+            est.append(Estimate(key, val, sigma, None, "e- rms", overlay={key: round(val, 6)},
+                                note={"pixel_dn2": "pixel part of the mean dark frame's fixed pattern (rows and columns "
+                                                   "taken out, its temporal part removed)",
+                                      "row_dn2": "variance of the mean dark frame's row means less the pixel part",
+                                      "column_dn2": "variance of its column means less the pixel part"}[part]))
     g = st["grey"]
     if g is None:
         est.append(not_fitted("camera.sensor.prnu_pct", "needs the grey stack (kind prnu)", "%"))
@@ -299,5 +334,6 @@ FIT_BLOCKS.add("sensor", FitBlock(
     "sensor", ("dark", "ptc", "prnu", "saturation"), (), sensor_statistics, sensor_fit, sensor_compare,
     keys=("camera.sensor.gain_dn_per_e", "camera.sensor.dark_noise_e", "camera.sensor.black_level_dn",
           "camera.sensor.dark_current_e_per_s", "camera.sensor.saturation_e", "camera.sensor.dsnu_e",
+          "camera.sensor.row_noise_e", "camera.sensor.column_noise_e",
           "camera.sensor.prnu_pct"),
     doc="EMVA 1288: photon transfer, dark noise, black level, dark current, saturation, DSNU, PRNU"))
