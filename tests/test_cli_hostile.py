@@ -159,6 +159,25 @@ def each(w: Workspace, name: str, corrupt: Callable[[Path], Path]) -> list[Path]
     return [corrupt(f / name) for f in sorted((w.ds / "samples").iterdir()) if f.name.isdigit()]
 
 
+def fit_captures(w: Workspace, raw: Callable[[Path], Path] | None = None, text: bytes | None = None) -> Path:
+    """A captures folder for ``synth fit`` (two capped-lens frames of the tiny config's 96x60
+    camera), with its first frame corrupted by ``raw`` or its captures.yaml replaced by ``text``."""
+    import cv2
+
+    d = w.root / "caps"
+    (d / "raw").mkdir(parents=True)
+    caps = []
+    for i in range(2):
+        cv2.imwrite(str(d / "raw" / f"dark_{i}.png"), np.full((60, 96), 16, np.uint16))
+        caps.append(f"  - {{name: dark_{i}, kind: dark, group: reference, exposure_s: 0.01, raw: raw/dark_{i}.png}}")
+    (d / "captures.yaml").write_bytes(text if text is not None else (
+        "width_px: 96\nheight_px: 60\nprojector_width_px: 1280\nprojector_height_px: 720\ncaptures:\n"
+        + "\n".join(caps) + "\n").encode())
+    if raw is not None:
+        raw(d / "raw" / "dark_0.png")
+    return d
+
+
 # Each case: (id, argv from a workspace, exit code, needle in stderr). The workspace is made
 # fresh for every case; the argv function corrupts what it needs before returning.
 Case = tuple[str, Callable[[Workspace], list[str]], int, str]
@@ -196,6 +215,20 @@ CASES: list[Case] = [
     ("render-config-undecodable", lambda w: ["render", str(w.scene), "--config", str(undecodable(w.cfg)), "--out", str(w.out)], 2, "tiny.yaml: not UTF-8"),
     ("render-out-through-file", lambda w: ["render", str(w.scene), "--config", str(w.cfg), "--out", str(w.blocker / "s")], 1, "blocker"),
     ("render-out-exists", lambda w: ["render", str(w.scene), "--config", str(w.cfg), "--out", str(w.blocker)], 2, "already exists"),
+    # ---- fit: the captures folder and its files, the config, the outputs
+    ("fit-captures-undecodable", lambda w: ["fit", str(fit_captures(w, text=UNDECODABLE)), "--config", str(w.cfg), "--out", str(w.out)], 2, "captures.yaml: not UTF-8"),
+    ("fit-captures-empty", lambda w: ["fit", str(fit_captures(w, text=b"")), "--config", str(w.cfg), "--out", str(w.out)], 2, "captures.yaml"),
+    ("fit-captures-folder", lambda w: ["fit", str(folder(fit_captures(w) / "captures.yaml").parent), "--config", str(w.cfg), "--out", str(w.out)], 2, "captures.yaml"),
+    ("fit-raw-truncated", lambda w: ["fit", str(fit_captures(w, truncated)), "--config", str(w.cfg), "--out", str(w.out)], 2, "capture dark_0"),
+    ("fit-raw-empty", lambda w: ["fit", str(fit_captures(w, empty)), "--config", str(w.cfg), "--out", str(w.out)], 2, "capture dark_0"),
+    ("fit-raw-folder", lambda w: ["fit", str(fit_captures(w, folder)), "--config", str(w.cfg), "--out", str(w.out)], 2, "capture dark_0"),
+    ("fit-path-is-file", lambda w: ["fit", str(w.blocker), "--out", str(w.out)], 2, "blocker"),
+    ("fit-out-inside-input", lambda w: ["fit", str(fit_captures(w)), "--config", str(w.cfg), "--out", str(w.root / "caps" / "fit")], 2, "lies inside the input"),
+    ("fit-protocol-config-nan", lambda w: ["fit", "protocol", "--config", str(w.file("n.yaml", b"rig: {resolution_scale: .nan}\n")), "--out", str(w.out)], 2, "rig.resolution_scale"),
+    ("fit-protocol-out-is-file", lambda w: ["fit", "protocol", "--out", str(w.blocker)], 2, "blocker"),
+    ("fit-protocol-out-through-file", lambda w: ["fit", "protocol", "--out", str(w.blocker / "p")], 1, "blocker"),
+    ("fit-simulate-out-proc", lambda w: ["fit", "simulate", "--config", str(w.cfg), "--out", "/proc/synth-hostile/s"], 1, "/proc/synth-hostile"),
+    ("fit-simulate-config-undecodable", lambda w: ["fit", "simulate", "--config", str(undecodable(w.cfg)), "--out", str(w.out)], 2, "tiny.yaml: not UTF-8"),
     # ---- pattern
     ("pattern-config-undecodable", lambda w: ["pattern", "--config", str(undecodable(w.cfg)), "--out", str(w.out)], 2, "tiny.yaml: not UTF-8"),
     ("pattern-config-folder", lambda w: ["pattern", "--config", str(w.root), "--out", str(w.out)], 2, "is a folder"),

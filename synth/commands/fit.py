@@ -197,6 +197,8 @@ def run_fit(args: argparse.Namespace) -> int:
     folder = Path(args.what)
     if not folder.exists():
         raise InputFileError(f"{folder}: no such folder (expected 'protocol', 'simulate' or a folder with captures.yaml)")
+    if not folder.is_dir():
+        raise InputFileError(f"{folder}: is a file, expected 'protocol', 'simulate' or a folder with captures.yaml")
     config_path = args.config
     if config_path is None and (folder / "config.yaml").is_file():
         config_path = folder / "config.yaml"

@@ -215,9 +215,13 @@ class CaptureSet:
 def load_captures(folder: str | os.PathLike[str]) -> CaptureSet:
     """The capture set of a folder holding ``captures.yaml``."""
     root = Path(folder)
+    if root.exists() and not root.is_dir():
+        raise InputFileError(f"{root}: is a file, expected a folder with captures.yaml")
     if not root.is_dir():
         raise InputFileError(f"{root}: no such folder (expected a folder with captures.yaml)")
     path = root / "captures.yaml"
+    if path.is_dir():
+        raise InputFileError(f"{path}: is a folder, expected the captures.yaml file")
     if not path.is_file():
         raise InputFileError(f"{root}: no captures.yaml in it (write one with `synth fit protocol` or "
                              f"`synth fit simulate`)")
