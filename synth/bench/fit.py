@@ -72,9 +72,7 @@ def summary_rows(res: dict[str, Any]) -> list[Row]:
             continue
         fitted = [e["error"] for e in errs if e["fitted"]]
         missing = [s["seed"] for s in seeds if key in s["round_trip"] and not s["round_trip"][key]["fitted"]]
-        rel = "%" in p.target_text or "RMS" in p.target_text or "corner" in p.target_text or p.target is None and \
-            key not in ("camera.sensor.black_level_dn", "camera.optics.vignetting_onset")
-        scale, unit = (100.0, "%") if rel else (1.0, p.unit or "")
+        scale, unit = (100.0, "%") if p.error_kind != "absolute" else (1.0, p.unit or "")
         note = f"{len(fitted)}/{len(errs)} seeds fitted" + (f" (not fitted at seeds {missing})" if missing else "")
         met = None if p.target is None or not fitted else all(e <= p.target for e in fitted)
         rows.append({"name": f"fit round trip: {key} worst", "value": scale * max(fitted) if fitted else float("nan"),

@@ -162,7 +162,11 @@ def closure(cs: CaptureSet, cfg: GenerateConfig, outcome: FitOutcome, seed: int,
         if block.compare is None:
             continue
         summary = block.summary or (lambda s: s)
-        stats = summary(block.statistics(mem, ctx, outcome.results))
+        try:
+            stats = summary(block.statistics(mem, ctx, outcome.results))
+        except ConfigError as exc:  # e.g. the simulated plane is darker than the real one: not saturated
+            out[name] = {"residuals": {}, "closure_statistics": None, "unavailable": str(exc)}
+            continue
         out[name] = {"residuals": block.compare(outcome.results[name].statistics, stats), "closure_statistics": stats}
     out["_cost"] = {"renders": info.renders, "render_s": info.render_s, "optics_s": info.optics_s,
                     "sensor_s": info.sensor_s, "total_s": time.perf_counter() - t0}

@@ -46,6 +46,11 @@ class FitParameter:
     companions: dict[str, Any] = field(default_factory=dict)
     #: whether the base config must satisfy something for the key to apply (None: always)
     applies: Callable[[GenerateConfig], str | None] | None = None
+    #: how ``error`` reads: "relative" or "fraction" (shown in %), or "absolute" (in ``unit``)
+    error_kind: str = "relative"
+
+    def format_error(self, err: float) -> str:
+        return f"{100 * err:.3g} %" if self.error_kind != "absolute" else f"{err:.3g} {self.unit}".strip()
 
 
 def _rel(key: str) -> Callable[[Any, Drawn], float]:
@@ -137,7 +142,7 @@ for _p in (
                  "frame over K)", _u(12000.0, 40000.0, 1), _rel("camera.sensor.saturation_e"), None, "(no target)"),
     FitParameter("camera.sensor.black_level_dn", "sensor", "DN", "black level: the dark mean extrapolated to zero "
                  "exposure", lambda rng, d, cfg: round(float(rng.uniform(8.0, 64.0) * _full_scale(cfg) / 4095.0), 3),
-                 _abs("camera.sensor.black_level_dn"), 0.5, "±0.5 DN"),
+                 _abs("camera.sensor.black_level_dn"), 0.5, "±0.5 DN", error_kind="absolute"),
     FitParameter("camera.sensor.gain_dn_per_e", "sensor", "DN/e-", "system gain K: slope of the photon transfer "
                  "(EMVA 1288)", _draw_k, _rel("camera.sensor.gain_dn_per_e"), 0.02, "±2 %"),
     FitParameter("camera.sensor.dark_noise_e", "sensor", "e- rms", "temporal dark noise σ_d (EMVA 1288)",
@@ -155,20 +160,20 @@ for _p in (
                  "grey stack, high-passed)", _u(0.3, 1.5), _rel("camera.sensor.prnu_pct"), 0.10, "±10 %"),
     FitParameter("camera.sensor.crosstalk_matrix", "crosstalk", "", "3x3 channel mixing (column sums 1) from "
                  "the single-primary frames and the spectral models", _draw_matrix, _matrix_error, 0.005,
-                 "±0.005 per coefficient", companions={"camera.sensor.crosstalk": None}),
+                 "±0.005 per coefficient", companions={"camera.sensor.crosstalk": None}, error_kind="absolute"),
     FitParameter("rig.projector.response.gamma", "response", "", "display gamma per primary (R, G, B)",
                  lambda rng, d, cfg: [round(float(x), 4) for x in rng.uniform(1.8, 2.6, size=3)], _gamma_error, 0.01,
                  "±1 %", companions={"rig.projector.response.model": "gamma"}),
     FitParameter("rig.projector.response.lut", "response", "of full scale", "measured response per primary "
                  "(rows drive, r, g, b; monotone cubic through the levels)", None, _lut_error, 0.005,
-                 "RMS ≤ 0.5 % of full scale"),
+                 "RMS ≤ 0.5 % of full scale", error_kind="fraction"),
     FitParameter("rig.projector.response.contrast_ratio", "response", "", "full white over full black",
                  _log_u(300.0, 3000.0), _rel("rig.projector.response.contrast_ratio"), 0.10, "±10 %"),
     FitParameter("camera.optics.vignetting", "vignetting", "", "mechanical vignetting: light lost at the corner "
                  "(on top of cos⁴)", _u(0.02, 0.20), _corner_error, 0.01, "±1 % at the corner"),
     FitParameter("camera.optics.vignetting_onset", "vignetting", "", "radius where mechanical vignetting starts "
                  "(fraction of the corner radius)", _u(0.3, 0.8), _abs("camera.optics.vignetting_onset"), None,
-                 "(no target)"),
+                 "(no target)", error_kind="absolute"),
     FitParameter("camera.optics.blur_sigma_px", "lens", "native px", "Gaussian aberration blur",
                  _u(0.2, 1.2), _rel("camera.optics.blur_sigma_px"), 0.05, "±5 %"),
     FitParameter("camera.optics.focus_distance_m", "lens", "m", "camera focus distance (slanted edges against "

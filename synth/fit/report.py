@@ -57,7 +57,7 @@ def _plots(folder: Path, outcome: FitOutcome, closure: dict[str, Any] | None) ->
                                  line=False, marker=True))
         xmax = max(m["ptc_x_dn"])
         series.append(Series([0, m["limit_dn"]], [0, m["gain"] * m["limit_dn"]], f"K = {m['gain']:.4g} DN/e-", "k"))
-        if closure and "sensor" in closure:
+        if closure and (closure.get("sensor") or {}).get("closure_statistics"):
             cs = closure["sensor"]["closure_statistics"]
             xs = [q["mean"] - cs["dark"][q["plane"]]["mean"] for q in cs["ptc"]]
             vs = [q["var"] - cs["dark"][q["plane"]]["var"] for q in cs["ptc"]]
@@ -74,7 +74,7 @@ def _plots(folder: Path, outcome: FitOutcome, closure: dict[str, Any] | None) ->
         for k, p in enumerate("RGB"):
             series.append(Series(d, m["measured"][k], f"{p} measured", p, line=False, marker=True))
             series.append(Series(dd, dd ** m["gamma"][k], f"{p} gamma {m['gamma'][k]:.3f}", p))
-        if closure and "response" in closure:
+        if closure and (closure.get("response") or {}).get("closure_statistics"):
             from synth.fit.response import _projected
 
             cst = closure["response"]["closure_statistics"]
@@ -98,7 +98,7 @@ def _plots(folder: Path, outcome: FitOutcome, closure: dict[str, Any] | None) ->
                          marker=True),
                   Series(z, [d["mtf50_model"] if d["mtf50_model"] is not None else float("nan") for d in pd], "model",
                          "orange", marker=True)]
-        if closure and "lens" in closure:
+        if closure and (closure.get("lens") or {}).get("closure_statistics"):
             cl = closure["lens"]["closure_statistics"]["per_depth"]
             series.append(Series([d["z_m"] for d in cl], [d["mtf50"] if d["mtf50"] else float("nan") for d in cl],
                                  "closure", "G", marker=True))
@@ -112,7 +112,7 @@ def _plots(folder: Path, outcome: FitOutcome, closure: dict[str, Any] | None) ->
         series = [Series([d["z_m"] for d in st], [d["modulation"] for d in st], "measured", "k", line=False, marker=True)]
         if pf.model.get("modulation_model"):
             series.append(Series(pf.model["z_m"], pf.model["modulation_model"], "fitted model", "orange"))
-        if closure and "projector_focus" in closure:
+        if closure and (closure.get("projector_focus") or {}).get("closure_statistics"):
             cl = closure["projector_focus"]["closure_statistics"]["per_depth"]
             series.append(Series([d["z_m"] for d in cl], [d["modulation"] for d in cl], "closure", "G", marker=True))
         plot_png(folder / "modulation_vs_depth.png", series, "depth (m)", "fringe modulation A1/A0",
@@ -199,10 +199,7 @@ def report_markdown(outcome: FitOutcome, meta: dict[str, Any], closure: dict[str
             if not r["fitted"]:
                 lines.append(f"| `{k}` | not fitted ({r['reason']}) | {r['target_text']} | no |")
             else:
-                unit = FIT_PARAMETERS[k]
-                rel = unit.target_text.startswith("±") and "%" in unit.target_text
-                e = f"{100 * r['error']:.3g} %" if rel or "RMS" in unit.target_text or "corner" in unit.target_text \
-                    else f"{r['error']:.4g}"
+                e = FIT_PARAMETERS[k].format_error(r["error"])
                 met = "–" if r["met"] is None else ("yes" if r["met"] else "**no**")
                 lines.append(f"| `{k}` | {e} | {r['target_text']} | {met} |")
     if closure:
@@ -212,6 +209,8 @@ def report_markdown(outcome: FitOutcome, meta: dict[str, Any], closure: dict[str
         for name, c in closure.items():
             if name.startswith("_"):
                 continue
+            if c.get("unavailable"):
+                lines.append(f"| {name} | not available | {c['unavailable']} |")
             for k, v in c["residuals"].items():
                 lines.append(f"| {name} | {k} | {_fmt(v)} |")
         cost = closure.get("_cost", {})

@@ -436,6 +436,11 @@ def simulate_protocol(cfg: GenerateConfig, captures: CapturesFile, seed: int, ch
     for c in caps:
         if c.exposure_s is None:
             raise InputFileError(f"capture {c.name}: no exposure_s given (fill it in in captures.yaml)")
+        lit = c.kind in ("ptc", "prnu", "saturation", "edge") or (c.kind == "response" and c.primary != "O")
+        if lit and c.drive is None:
+            raise InputFileError(f"capture {c.name}: no drive given (the uniform display's R, G, B drive, 0..1)")
+        if lit and c.z_m is None:
+            raise InputFileError(f"capture {c.name}: no z_m given (the distance of the plane or card, m)")
 
     def emission(drive) -> np.ndarray:
         return np.asarray(drive_to_emission(np.asarray(drive, np.float64)[None, :], response), np.float64)[0]
