@@ -56,7 +56,7 @@ class ProtocolSettings(StrictModel):
                               "non-linear projector up to the 6th leave the fundamental alone)")
     fringe_period_px: int = Field(8, ge=4, le=256, description="fringe period, projector px")
     fringe_levels: tuple[tuple[float, float], ...] = Field(
-        ((0.5, 0.4), (0.25, 0.2), (0.125, 0.1)),
+        ((0.5, 0.4), (0.25, 0.2), (0.125, 0.1), (0.0625, 0.05)),
         description="the fringes on offer, (mean drive a, amplitude b): use the brightest whose peak stays below "
         "80 % of full scale at the nearest depth in one colour cycle, the same at every depth")
 
