@@ -393,7 +393,7 @@ def test_simulated_round_trip_and_closure(tmp_path):
                 "camera.sensor.dsnu_e", "camera.sensor.prnu_pct", "camera.sensor.crosstalk_matrix",
                 "rig.projector.response.gamma", "rig.projector.response.contrast_ratio", "camera.optics.vignetting"):
         assert rt[key]["fitted"], key
-    assert set(truth) >= {k for k, r in rt.items()}
+    assert set(rt) - set(truth) == {"rig.projector.response.lut"}  # scored against the true gamma curves
     # the closure: the fitted parameters reproduce the statistics of the captures
     clos = data["closure"]
     assert clos["sensor"]["residuals"]["ptc_variance_rms_rel"] < 0.05
