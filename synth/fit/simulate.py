@@ -68,23 +68,12 @@ def window_px(width_px: int, height_px: int) -> tuple[int, int, int, int]:
 
 @dataclass
 class SimulatedFrame:
+    """One simulated frame: its capture entry (with the settings used), the raw mosaic and, for
+    the first frame of each setting, the ISP's 8-bit image."""
+
     capture: Capture
     raw: np.ndarray  # uint16 [H, W]
     rgb: np.ndarray | None  # uint8 [H, W, 3]
-
-
-@dataclass
-class _Scenes:
-    """The renders of one protocol (linear passes of the left camera, full frame)."""
-
-    ctx: Any
-    z_ref: float
-    uniform: np.ndarray | None = None  # [3, H, W, 3] per primary, the plane at z_ref
-    flat: np.ndarray | None = None  # [H, W, 3]
-    edges: dict[float, np.ndarray] = field(default_factory=dict)  # z -> [3, H, W, 3]
-    fringes: dict[tuple[float, int], np.ndarray] = field(default_factory=dict)  # (z, step) -> [H, W, 3]
-    render_s: float = 0.0
-    renders: int = 0
 
 
 def _seed(seed: int, *keys: int) -> int:
@@ -116,7 +105,8 @@ class _Renderer:
         p = cfg.pattern
         self.white = np.ones((p.height_px, p.width_px, 3), np.float32)
         # a fronto-parallel plane under a pixel-constant slide: the grid sampler with the box
-        # pre-filter integrates each pixel exactly, so 2 x 2 samples do what 4 x 4 do
+        # pre-filter integrates each pixel exactly in space, so 2 x 2 samples do what 4 x 4 do (the
+        # bands' spectral quadrature is corrected in uniform(); a fringe's is the same at every depth)
         self.plane_render = cfg.render.model_copy(update={"projector_sampler": "grid", "projector_spp": 4,
                                                           "projector_filter": "box", "projector_max_depth": 2})
 
