@@ -98,6 +98,8 @@ PLACEMENTS = {
                    lambda w: [w["sample"] / "disp0.pfm", w["sample"] / "cloud.ply", w["mine"] / "thesis.tex"]),
     "train": (lambda w, o: ["train", "--dataset", str(w["ds"]), "--out", o, "--steps", "1", "--no-progress"],
               lambda w: [w["ds"], w["root"], w["mine"]]),
+    "fit protocol": (lambda w, o: ["fit", "protocol", "--config", str(w["cfg"]), "--out", o, "--quiet"],
+                     lambda w: [w["cfg"], w["root"], w["mine"]]),
 }
 WHERE = ("on its input", "on the input's parent", "on a user's folder")
 

@@ -116,13 +116,14 @@ def check_output_place(out: str | os.PathLike[str], inputs: Iterable[tuple[str, 
         i = _resolved(Path(path))
         if allowed_place and i == root:
             continue  # the dataset's own place for this command's output (DATASET/preview)
+        label = f"{name} {path}" if name else str(path)
         if o == i:
-            raise ConfigError(f"{what} {out}: is the input {name} {path}; choose another output "
+            raise ConfigError(f"{what} {out}: is the input {label}; choose another output "
                               f"(synth never overwrites its inputs)")
         if _inside(i, o):
-            raise ConfigError(f"{what} {out}: contains the input {name} {path}; choose an output outside it")
+            raise ConfigError(f"{what} {out}: contains the input {label}; choose an output outside it")
         if _inside(o, i):
-            raise ConfigError(f"{what} {out}: lies inside the input {name} {path}; choose an output outside it")
+            raise ConfigError(f"{what} {out}: lies inside the input {label}; choose an output outside it")
     if root is None or allowed_place:
         return
     if root == o and own_dataset is not None and own_dataset(root):
