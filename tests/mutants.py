@@ -18,7 +18,7 @@ Usage::
     python tests/mutants.py                 # every mutant
     python tests/mutants.py --only 3,7      # the 3rd and 7th mutant of the list (1-based)
     python tests/mutants.py -k ground_truth # mutants whose line contains the substring
-    python tests/mutants.py --list          # print the parsed list and exit
+    python tests/mutants.py --list          # print the parsed list, check that each line applies, exit
 """
 
 from __future__ import annotations
@@ -81,6 +81,15 @@ def parse_list(path: Path) -> list[Mutant]:
             raise SystemExit(f"{path.name}:{lineno}: no pytest arguments (which tests should catch this fault?)")
         mutants.append(Mutant(len(mutants) + 1, lineno, line, file, unescape(old), unescape(new), tuple(shlex.split(args))))
     return mutants
+
+
+def applies(m: Mutant, root: Path = REPO) -> str | None:
+    """None when the mutant's old text occurs exactly once in its file (under ``root``), else why not."""
+    target = root / m.path
+    if not target.is_file():
+        return "no such file"
+    count = target.read_text(encoding="utf-8").count(m.old)
+    return None if count == 1 else f"the old text occurs {count} times in {m.path}"
 
 
 def copy_tree(dst: Path) -> int:
@@ -149,9 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.substring:
         mutants = [m for m in mutants if args.substring in m.line]
     if args.list:
+        bad = 0
         for m in mutants:
-            print(f"{m.number:3d} (line {m.lineno}): {m.path}: {m.old!r} -> {m.new!r}; pytest {' '.join(m.pytest_args)}")
-        return 0
+            why = applies(m)
+            bad += why is not None
+            print(f"{m.number:3d} (line {m.lineno}): {m.path}: {m.old!r} -> {m.new!r}; pytest {' '.join(m.pytest_args)}"
+                  + (f"\n    DOES NOT APPLY: {why}" if why else ""))
+        print(f"{len(mutants)} mutants listed, {len(mutants) - bad} apply, {bad} do not")
+        return 0 if bad == 0 else 1
 
     tmp = Path(tempfile.mkdtemp(prefix="synth-mutants-"))
     copy = tmp / "tree"
@@ -165,16 +179,12 @@ def main(argv: list[str] | None = None) -> int:
         for k, m in enumerate(mutants, start=1):
             target = copy / m.path
             head = f"[{k}/{len(mutants)}] #{m.number} {m.path}: {m.old.strip()[:60]!r} -> {m.new.strip()[:60]!r}"
-            if not target.is_file():
-                broken.append((m, "does not apply: no such file"))
-                print(f"{head}\n    DOES NOT APPLY: no such file", flush=True)
+            why = applies(m, copy)
+            if why is not None:
+                broken.append((m, f"does not apply: {why}"))
+                print(f"{head}\n    DOES NOT APPLY: {why}", flush=True)
                 continue
             original = target.read_text(encoding="utf-8")
-            count = original.count(m.old)
-            if count != 1:
-                broken.append((m, f"does not apply: the old text occurs {count} times"))
-                print(f"{head}\n    DOES NOT APPLY: the old text occurs {count} times in {m.path}", flush=True)
-                continue
             if m.pytest_args not in baseline:
                 rc, secs, out = run_pytest(copy, m.pytest_args, args.timeout)
                 baseline[m.pytest_args] = (rc, out)
