@@ -136,7 +136,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     debug = bool(args.debug or os.environ.get(DEBUG_ENV, "").strip() not in ("", "0"))
     try:
-        return int(args._run(args) or 0)
+        code = int(args._run(args) or 0)
+        # a buffered stdout that cannot be written (disk full, closed pipe) fails here, as this
+        # command's OS error (one line, exit 1), not in the interpreter's flush at exit (exit 120)
+        sys.stdout.flush()
+        return code
     except KeyboardInterrupt:
         hint = args._interrupt_hint
         print(f"synth {args.command}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
@@ -148,9 +152,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             sys.stdout.flush()
         except (OSError, ValueError):
-            pass
+            _discard_stdout()
         print(line, file=sys.stderr)
         return code
+
+
+def _discard_stdout() -> None:
+    """Point a stdout that cannot be written at the null device, so that the interpreter's own
+    flush at exit does not fail again over the same buffered text (the recipe of the Python
+    documentation's note on SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, sys.stdout.fileno())
+        finally:
+            os.close(devnull)
+    except (OSError, ValueError):  # no file descriptor (an in-process caller's stream)
+        pass
 
 
 if __name__ == "__main__":

@@ -138,3 +138,33 @@ def wrapped(x):
     import numpy as np
 
     return np.angle(np.exp(1j * np.asarray(x)))
+
+
+def dlp_gains_reference(segments, frame_rate_hz: float, cycles_per_frame: int, exposure_s: float,
+                        start_phase: float):
+    """The gain of each primary (R, G, B) of a DLP colour sequence, from a timeline: the colour
+    cycles laid end to end from t = 0 (``1 / (frame_rate_hz · cycles_per_frame)`` s each, the
+    ``segments`` (primary, fraction) in order inside each), the exposure ``[t0, t0 + T]`` with
+    ``t0 = start_phase / frame_rate_hz`` (a fraction of a *frame*), and each primary's on-time
+    summed segment by segment as the overlap of two intervals. The gain is that on-time over the
+    on-time of the average exposure of the same length, ``duty_k · T``. Written independently of
+    :mod:`synth.rig.projector` (no cumulative-sum or divmod arithmetic) to check it."""
+    import math
+
+    import numpy as np
+
+    order = ("R", "G", "B")
+    cycle = 1.0 / (frame_rate_hz * cycles_per_frame)
+    t0 = start_phase / frame_rate_hz
+    t1 = t0 + exposure_s
+    on = np.zeros(3)
+    duty = np.zeros(3)
+    for p, f in segments:
+        duty[order.index(p)] += f
+    for n in range(int(math.floor(t0 / cycle)) - 1, int(math.ceil(t1 / cycle)) + 1):
+        start = n * cycle
+        for p, f in segments:
+            end = start + f * cycle
+            on[order.index(p)] += max(0.0, min(end, t1) - max(start, t0))
+            start = end
+    return on / (duty * exposure_s)

@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from synthtest import crosstalk_matrix, decode_phase, run_synth, tiny_config, wrapped
+from synthtest import crosstalk_matrix, decode_phase, dlp_gains_reference, run_synth, tiny_config, wrapped
 
 from synth.config import config_from_dict
 from synth.errors import ConfigError
@@ -205,7 +205,9 @@ def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs)
     ctx = GenerationContext.build(load_config(None, base))
     r = render_sample(plane_scene(1.0, ambient_radiance_w_m2_sr_nm=0.0), ctx.rig, ctx.projector_image, ctx.spectra,
                       ctx.cfg.render, 3, passes=("projector",))
-    g = sequence_gains(seq, t, 0.2)
+    # the closed form from a timeline of the segments (not the function under test)
+    g = dlp_gains_reference(seq.segments, seq.frame_rate_hz, seq.cycles_per_frame, t, 0.2)
+    np.testing.assert_allclose(sequence_gains(seq, t, 0.2), g, rtol=1e-9)
     setups = {name: ctx.camera_setups()[0] for name in ("flat", "dlp")}
     import dataclasses
 
