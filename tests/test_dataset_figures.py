@@ -135,7 +135,8 @@ def test_stats_warns_only_beyond_the_range(tmp_path, capsys):
 def test_share_beyond_the_range_counts_every_pixel_from_the_first_disparity_out_of_it(tmp_path):
     from synth.dataset.disparity_stats import disparity_warning, gt_histograms
 
-    d = np.r_[np.full(60, 50.0), np.full(10, 191.5), np.full(10, 192.0), np.full(10, 192.5), np.full(10, 300.0)]
+    d = np.r_[np.full(40, 50.0), np.full(10, 150.7), np.full(10, 151.2), np.full(10, 191.5), np.full(10, 192.0),
+              np.full(10, 192.5), np.full(10, 300.0)]
     root = fake_dataset(tmp_path / "ds", [d[:50], d[50:]])
     for limit in (192.0, 150.5, 191.0):
         hist = gt_histograms(root, limit)
@@ -150,6 +151,16 @@ def test_share_beyond_the_range_counts_every_pixel_from_the_first_disparity_out_
     assert hist["disparity_px"]["edges"] == [float(e) for e in range(17)]  # 1 px display bins here
     text = disparity_warning(hist, 10.0)
     assert f"about {100 * np.mean(small >= 10):.0f} % of the pixels beyond 10 px" in text, text
+
+
+def test_text_histogram_flags_the_bin_that_holds_the_limit(tmp_path):
+    from synth.dataset.disparity_stats import format_histogram, gt_histograms
+
+    small = np.r_[np.arange(16) + 0.5, np.full(4, 10.25)]
+    h = gt_histograms(fake_dataset(tmp_path / "small", [small]), 192.0)["disparity_px"]
+    for limit, lo in ((10.0, 10), (10.5, 10), (11.0, 11), (0.0, 0)):
+        flagged = [ln for ln in format_histogram(h, "d", marker=limit).splitlines() if ln.endswith("<- beyond")]
+        assert len(flagged) == 1 and flagged[0].lstrip().startswith(f"[{lo:8.0f},"), (limit, flagged)
 
 
 @pytest.mark.parametrize("top", [250.0, 676.0, 193.0, 383.5])

@@ -114,6 +114,7 @@ def test_dlp_start_phase_is_a_fraction_of_the_frame():
 def test_sequence_start_phase_is_the_configured_one_or_uniform_and_shared_by_both_cameras():
     fixed = ProjectorSequenceConfig(start_phase=0.3)
     assert sequence_start_phase(7, fixed) == 0.3
+    assert sequence_start_phase(7, ProjectorSequenceConfig(start_phase=0.0)) == 0.0  # 0 is a phase, not "unset"
     free = ProjectorSequenceConfig()
     phases = np.array([sequence_start_phase(s, free) for s in range(3000)])
     assert sequence_start_phase(11, free) == sequence_start_phase(11, free)
@@ -223,16 +224,17 @@ def _reference_raw(light: np.ndarray, s: SensorConfig, pitch_um: float, f_number
     return np.clip(np.rint(e * s.gain_dn_per_e + s.black_level_dn), 0, s.full_scale_dn)
 
 
-DEVICE_GAIN = (1.3, 0.7, 1.1)
+#: unequal per-primary gains, green at 1 (some primaries changed, not all)
+DEVICE_GAIN = (1.3, 1.0, 0.6)
 
 
 @pytest.mark.parametrize("case", ["dlp_and_device_gain", "continuous_and_device_gain", "dlp_unit_gain",
-                                  "auto_exposure", "repeated_segments"])
+                                  "auto_exposure", "repeated_segments", "no_sequence"])
 def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(case):
     sets = ["rig.resolution_scale=0.05"]
     if case != "dlp_unit_gain":
         sets.append(f"rig.projector.response.gain={list(DEVICE_GAIN)}")
-    if case == "continuous_and_device_gain":
+    if case in ("continuous_and_device_gain", "no_sequence"):
         sets.append("rig.projector.sequence.model=continuous")
     if case == "repeated_segments":
         sets.append("rig.projector.sequence={frame_rate_hz: 50, cycles_per_frame: 3, "
@@ -248,6 +250,8 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
         sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync="free",
                               projector_gain=0.8, ambient_level=1.5)
     setup = dataclasses.replace(setup, optics=pinhole(), sensor=sensor, isp=plain_isp())
+    if case == "no_sequence":  # a library caller's set-up without a colour sequence: the gains alone
+        setup = dataclasses.replace(setup, sequence=None)
     tau, n = 0.9, 4.0  # the pinhole model's transmittance and f-number
     etendue = (cam.pixel_pitch_um * 1e-6) ** 2 * math.pi * tau / (4.0 * n**2)
     peak = 0.45 * sensor.saturation_e / (etendue * t * 1.4)
@@ -273,8 +277,44 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
     diff = np.abs(out.raw_u16.astype(np.float64) - ref)
     assert diff.max() <= 1.0, f"{case}: raw differs from the reference by up to {diff.max()} DN"
     assert ref.max() < sensor.full_scale_dn and ref.min() > 2 * sensor.black_level_dn  # nothing clipped
-    if case != "continuous_and_device_gain":
+    if case not in ("continuous_and_device_gain", "no_sequence"):
         assert np.abs(share - 1).max() > 0.05  # the sequence matters in these cases
+
+
+@pytest.mark.parametrize("sync, metered_quanta, expected_quanta", [
+    ("projector_cycle", 2.6, 2),  # rounded down to whole colour cycles: every primary in full
+    ("projector_frame", 1.7, 1),  # whole frames
+    ("projector_cycle", 0.9, 1),  # up to one cycle: the metered percentile stays within the well
+    ("projector_cycle", 0.5, None),  # too short to synchronise: as metered, the sequence unbalances
+    ("free", 2.6, None),
+])
+def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta):
+    """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (the 99th percentile of
+    the average light at 0.8 of the well) becomes n quanta, n = floor(t_m / q) (or 1 while
+    t_m >= 0.8 q), q a colour cycle or a frame of the projector; the raw DN then carries each
+    primary's share at that exposure (1 for whole cycles)."""
+    ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05",
+                                                     f"rig.projector.response.gain={list(DEVICE_GAIN)}"]))
+    setup = ctx.camera_setups()[0]
+    seq, cam = setup.sequence, setup.camera
+    q = seq.cycle_s if sync != "projector_frame" else 1.0 / seq.frame_rate_hz
+    sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync=sync)
+    setup = dataclasses.replace(setup, optics=pinhole(), sensor=sensor, isp=plain_isp())
+    etendue = (cam.pixel_pitch_um * 1e-6) ** 2 * math.pi * 0.9 / 64.0
+    t_m = metered_quanta * q
+    unit = _primaries(cam, 1.0).astype(np.float64)
+    peak = 0.8 * sensor.saturation_e / (t_m * float(np.percentile(unit.sum(0) * etendue, 99.0)))
+    prims = _primaries(cam, peak)
+    t = t_m if expected_quanta is None else expected_quanta * q
+    share = dlp_gains_reference(seq.segments, seq.frame_rate_hz, seq.cycles_per_frame, t, 0.37)
+    light = np.einsum("k,khwc->hwc", np.asarray(DEVICE_GAIN) * share, prims.astype(np.float64))
+    ref = _reference_raw(light, sensor, cam.pixel_pitch_um, 4.0, 0.9, t)
+    out = develop_camera(prims.sum(axis=0), np.zeros_like(prims[0]), setup, PpnConfig(), "D65",
+                         np.random.default_rng(0), prims, 0.37)
+    assert out.info["sensor"]["exposure_s_used"] == pytest.approx(t, rel=1e-6)
+    assert np.abs(out.raw_u16.astype(np.float64) - ref).max() <= 1.0
+    if expected_quanta is not None and sync == "projector_cycle":
+        np.testing.assert_allclose(share, 1.0, atol=1e-9)
 
 
 # --------------------------------------------------------------------------------------------
