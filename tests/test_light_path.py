@@ -185,7 +185,7 @@ def test_projector_image_is_the_emission_of_the_pattern():
     drive = ctx.pattern.rgb.astype(np.float64)
     b = 1.0 / 80.0
     ref = b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8])
-    np.testing.assert_allclose(ctx.projector_image, ref, atol=2e-6)
+    np.testing.assert_allclose(ctx.projector_image, ref, atol=2e-6)  # float32 image: measured 3e-8
     pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true"]))
     np.testing.assert_allclose(pre.projector_image, b + (1 - b) * drive, atol=2e-6)
 
@@ -275,6 +275,7 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
     out = develop_camera(prims.sum(axis=0), amb, setup, PpnConfig(), "D65", np.random.default_rng(0), prims, phase)
     assert out.info["sensor"]["exposure_s_used"] == pytest.approx(t, rel=1e-6)
     diff = np.abs(out.raw_u16.astype(np.float64) - ref)
+    # one DN: the float32 electrons of the camera against float64 here, rounded to DN
     assert diff.max() <= 1.0, f"{case}: raw differs from the reference by up to {diff.max()} DN"
     assert ref.max() < sensor.full_scale_dn and ref.min() > 2 * sensor.black_level_dn  # nothing clipped
     if case not in ("continuous_and_device_gain", "no_sequence"):
@@ -360,8 +361,8 @@ def test_grey_surface_under_a_gained_projector_comes_out_neutral():
                          np.random.default_rng(0), np.ascontiguousarray(prims), 0.0)
     m = out.linear_rgb[4:-4, 4:-4].reshape(-1, 3).astype(np.float64).mean(axis=0)
     assert m[1] > 0.3
-    # 12-bit quantisation of each channel: 1/4000 of the signal
-    np.testing.assert_allclose(m / m[1], 1.0, atol=2e-3)
+    # measured 4.2e-4 (12-bit quantisation of each channel at half the well)
+    np.testing.assert_allclose(m / m[1], 1.0, atol=1e-3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -389,7 +390,8 @@ def test_aberration_blur_keeps_its_size_in_native_pixels(scale):
     out = opt.optical_image(img, opt.optics_plan(cam, pinhole(blur_sigma_px=sigma_native), QE))
     for c in range(3):
         _, _, var = _spot_moments(out[..., c])
-        assert var == pytest.approx((sigma_native * scale) ** 2 + 1 / 12, rel=0.01), (scale, c)
+        # measured within 0.07 % (the kernel's truncation at 4 sigma)
+        assert var == pytest.approx((sigma_native * scale) ** 2 + 1 / 12, rel=0.003), (scale, c)
 
 
 def _airy_kernel_reference(channel: int, pitch_um: float, f_number: float, size: int, oversample: int = 64) -> np.ndarray:
@@ -421,7 +423,8 @@ def test_diffraction_blur_is_the_airy_pattern_over_the_render_pixel(scale):
     for c in range(3):
         k = plan.kernels[c].astype(np.float64)
         ref = _airy_kernel_reference(c, cam.pixel_pitch_um, 4.0, k.shape[0])
-        np.testing.assert_allclose(k, ref, atol=2e-3, err_msg=f"scale {scale}, channel {c}")
+        # measured 1.2e-4 at most (scale 1: the weights of the far-red tail the kernel drops)
+        np.testing.assert_allclose(k, ref, atol=5e-4, err_msg=f"scale {scale}, channel {c}")
         centre.append(k.max())
     # the binned pixel holds more of the spot: at 23.4 µm nearly all of it
     if scale == 0.25:
@@ -528,7 +531,7 @@ def test_vignetting_of_a_flat_field_is_the_two_circle_model_times_cos4(natural):
     ref = _two_circle_reference(np.hypot(x, y) / corner, loss, onset)
     if natural:
         ref = ref / (1 + x * x + y * y) ** 2
-    np.testing.assert_allclose(got, ref, atol=2e-6)
+    np.testing.assert_allclose(got, ref, atol=2e-6)  # measured 3e-8 (the float32 map)
     assert got[0, 0] == pytest.approx((1 - loss) * (1 / (1 + corner**2) ** 2 if natural else 1.0), rel=1e-5)
     assert np.count_nonzero(got == 1.0) > 0.1 * got.size or natural  # inside the onset nothing is lost
 
@@ -550,7 +553,7 @@ def test_vignetting_follows_the_ideal_ray_of_each_distorted_pixel():
         f = 1 + k1 * r2 + k2 * r2 * r2
         x, y = xd / f, yd / f
     ref = 1.0 / (1 + x * x + y * y) ** 2
-    np.testing.assert_allclose(got, ref, atol=1e-5)
+    np.testing.assert_allclose(got, ref, atol=1e-6)  # measured 6.7e-8 (float32 maps)
     assert np.abs(ref - 1 / (1 + xd**2 + yd**2) ** 2).max() > 0.01  # the distortion matters
 
 
