@@ -567,14 +567,17 @@ def test_vignetting_follows_the_ideal_ray_of_each_distorted_pixel():
 def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant):
     """constant setup: R_amb = L_env · π · ∫ S(λ) r(λ) dλ; R_proj = Σ_k P_k a_k ∫ ŝ_k r dλ / (A z²),
     r(λ) = (λ/560) Σ_c QE_c(λ) (the camera's response per joule); the drawn ratio is R_amb/R_proj."""
+    from synth.scene.config import SceneRig
     from synth.scene.layouts import sample_ambient
     from synth.scene.sampler import SceneSamplerConfig
 
     power, area, z, ratio = (0.35, 0.45, 0.30), 0.39, 1.3, 0.3
     cfg = SceneSamplerConfig(ambient_setups={"constant": 1.0}, ambient_ratio_range=(ratio, ratio),
-                             ambient_illuminants=[illuminant], pattern_mean_drive=drive, projector_power_w=power,
-                             projector_image_area_1m_m2=area, ambient_reference_z_m=z)
-    amb = sample_ambient(cfg, np.random.default_rng(5))
+                             ambient_illuminants=[illuminant], ambient_reference_z_m=z)
+    rig = SceneRig(baseline_m=0.165, tan_half_fov_x=0.47, tan_half_fov_y=0.29, projector_centre_m=(0.0825, 0.0, 0.0),
+                   projector_power_w=power, projector_image_area_1m_m2=area, pattern_mean_drive=drive, camera_qe=QE,
+                   projector_spds=SPDS)
+    amb = sample_ambient(cfg, rig, np.random.default_rng(5))
     qe, spd = spectra.camera_qe(QE), spectra.projector_spds(SPDS)
     wl = qe.wavelength_nm
     resp = wl / 560.0 * qe.values.sum(axis=1)
@@ -592,4 +595,4 @@ def test_the_sampler_takes_each_primarys_mean_drive_from_the_pattern():
     mean = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3).mean(axis=0)
     assert np.ptp(mean) > 0.05
     # measured 1.7e-3: the context averages the float32 pattern in float32 (sequential sums)
-    np.testing.assert_allclose(ctx.scene_sampler_config().pattern_mean_drive, mean, rtol=3e-3)
+    np.testing.assert_allclose(ctx.scene_rig.pattern_mean_drive, mean, rtol=3e-3)
