@@ -33,7 +33,10 @@ class ProjectorResponseConfig(StrictModel):
     model: RegistryName("synth.rig.projector:PROJECTOR_RESPONSES") = Field(
         "gamma", description="a key of PROJECTOR_RESPONSES: linear, gamma, lut")
     gamma: float | tuple[float, float, float] = Field(2.2, description="exponent of model 'gamma' (or one per primary)")
-    lut: str = Field("projector_response_dlp_approx", description="spectra/ table (columns drive,r,g,b) of model 'lut'")
+    lut: str | tuple[tuple[float, float, float, float], ...] = Field(
+        "projector_response_dlp_approx", description="model 'lut': a spectra/ table (columns drive,r,g,b), or the "
+        "rows [drive, r, g, b] inline (0..1, rising from [0, 0, 0, 0] to [1, 1, 1, 1]; linear interpolation between "
+        "rows; what synth fit writes for a measured curve)")
     contrast_ratio: float = Field(1000.0, ge=1.0, description="full white / full black per primary; "
                                   "black level = 1/contrast_ratio (inf-like large values: no black level)")
     gain: Annotated[tuple[float, float, float], POST_RENDER] = Field((1.0, 1.0, 1.0), description="per-primary gain of the light "
@@ -53,6 +56,20 @@ class ProjectorResponseConfig(StrictModel):
         vals = v if isinstance(v, tuple) else (v,)
         if not all(math.isfinite(g) and 0.2 <= g <= 5.0 for g in vals):
             raise ValueError(f"gamma must lie in [0.2, 5], got {v}")
+        return v
+
+    @field_validator("lut")
+    @classmethod
+    def _lut_rows(cls, v):  # noqa: ANN001, ANN206
+        if isinstance(v, tuple):
+            a = np.asarray(v, dtype=np.float64)
+            drive, light = a[:, 0], a[:, 1:4]
+            if not np.all(np.isfinite(a)):
+                raise ValueError("lut rows must be finite")
+            if (a.shape[0] < 2 or np.any(np.diff(drive) <= 0) or np.any(np.diff(light, axis=0) < 0)
+                    or abs(drive[0]) > 1e-12 or abs(drive[-1] - 1) > 1e-12
+                    or np.any(np.abs(light[0]) > 1e-12) or np.any(np.abs(light[-1] - 1) > 1e-12)):
+                raise ValueError("the response must rise monotonically from (0, 0) to (1, 1) in every primary")
         return v
 
     @field_validator("gain")

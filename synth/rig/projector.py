@@ -55,6 +55,7 @@ __all__ = [
     "drive_to_emission",
     "emission_to_drive",
     "load_response_lut",
+    "response_lut",
     "sequence_gains",
 ]
 
@@ -106,10 +107,31 @@ def load_response_lut(name: str) -> tuple[np.ndarray, np.ndarray]:
         raise ConfigError(f"{path}: a response table has the columns drive,r,g,b; got {header_cols}")
     a = np.asarray(rows, dtype=np.float64)
     drive, light = a[:, 0], a[:, 1:4]
-    if (a.shape[0] < 2 or np.any(np.diff(drive) <= 0) or np.any(np.diff(light, axis=0) < 0)
+    _check_lut_rows(drive, light, str(path))
+    drive.setflags(write=False)
+    light.setflags(write=False)
+    return drive, light
+
+
+LutRows = tuple[tuple[float, float, float, float], ...]
+
+
+def _check_lut_rows(drive: np.ndarray, light: np.ndarray, where: str) -> None:
+    if (drive.shape[0] < 2 or np.any(np.diff(drive) <= 0) or np.any(np.diff(light, axis=0) < 0)
             or abs(drive[0]) > 1e-12 or abs(drive[-1] - 1) > 1e-12
             or np.any(np.abs(light[0]) > 1e-12) or np.any(np.abs(light[-1] - 1) > 1e-12)):
-        raise ConfigError(f"{path}: the response must rise monotonically from (0, 0) to (1, 1) in every primary")
+        raise ConfigError(f"{where}: the response must rise monotonically from (0, 0) to (1, 1) in every primary")
+
+
+@functools.lru_cache(maxsize=8)
+def response_lut(lut: str | LutRows) -> tuple[np.ndarray, np.ndarray]:
+    """(drive [N], light [N, 3]) of ``rig.projector.response.lut``: a table name in ``spectra/``
+    (:func:`load_response_lut`) or inline rows ``(drive, r, g, b)`` (as ``synth fit`` writes a
+    measured curve into its ``fitted.yaml``)."""
+    if isinstance(lut, str):
+        return load_response_lut(lut)
+    a = np.asarray(lut, dtype=np.float64)
+    drive, light = a[:, 0].copy(), a[:, 1:4].copy()
     drive.setflags(write=False)
     light.setflags(write=False)
     return drive, light
@@ -121,8 +143,8 @@ PROJECTOR_RESPONSES.add("gamma", ResponseModel(
     lambda p, cfg, k: np.power(np.clip(p, 0.0, 1.0), _gamma_of(cfg, k)),
     lambda y, cfg, k: np.power(np.clip(y, 0.0, 1.0), 1.0 / _gamma_of(cfg, k))))
 PROJECTOR_RESPONSES.add("lut", ResponseModel(
-    lambda p, cfg, k: np.interp(p, load_response_lut(cfg.lut)[0], load_response_lut(cfg.lut)[1][:, k]),
-    lambda y, cfg, k: np.interp(y, load_response_lut(cfg.lut)[1][:, k], load_response_lut(cfg.lut)[0])))
+    lambda p, cfg, k: np.interp(p, response_lut(cfg.lut)[0], response_lut(cfg.lut)[1][:, k]),
+    lambda y, cfg, k: np.interp(y, response_lut(cfg.lut)[1][:, k], response_lut(cfg.lut)[0])))
 
 
 def drive_to_emission(drive: npt.ArrayLike, cfg: ProjectorResponseConfig) -> F32Array:
