@@ -174,6 +174,12 @@ def test_emission_is_the_black_level_plus_each_primarys_curve():
                                         .read_text().splitlines() if ln.startswith("#")))
     ref_mid = b + (1 - b) * np.stack([np.interp(drive[:, k], table[:, 0], table[:, 1 + k]) for k in range(3)], axis=1)
     np.testing.assert_allclose(drive_to_emission(drive, lut), ref_mid, atol=2e-7)
+    # inline rows (a measured curve, as synth fit writes it): each primary its own column
+    rows = ((0.0, 0.0, 0.0, 0.0), (0.3, 0.05, 0.2, 0.4), (0.7, 0.5, 0.45, 0.8), (1.0, 1.0, 1.0, 1.0))
+    inline = ProjectorResponseConfig(model="lut", lut=rows, contrast_ratio=cr)
+    t = np.asarray(rows)
+    ref_rows = b + (1 - b) * np.stack([np.interp(drive[:, k], t[:, 0], t[:, 1 + k]) for k in range(3)], axis=1)
+    np.testing.assert_allclose(drive_to_emission(drive, inline), ref_rows, atol=2e-7)
 
 
 def test_projector_image_is_the_emission_of_the_pattern():
