@@ -118,8 +118,9 @@ def ray_throughput_floor(n_rays: int = 4_000_000, repeats: int = 3, seed: int = 
 
 
 if __name__ == "__main__":  # pragma: no cover - manual use
-    import json
     import tempfile
 
     with tempfile.TemporaryDirectory() as t:
-        print(json.dumps({"floor": ray_throughput_floor(), "scaling": bench_scaling(t)}, indent=2))
+        from synth.io.text import json_text
+
+        print(json_text({"floor": ray_throughput_floor(), "scaling": bench_scaling(t)}), end="")

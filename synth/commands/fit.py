@@ -13,7 +13,6 @@ See ``docs/fit_protocol.md``.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -54,19 +53,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _resolved(p: Path) -> Path:
-    return Path(os.path.abspath(p))
-
-
 def check_out(out: Path, inputs: list[Path]) -> None:
-    """An --out that equals, contains or lies inside an input is refused."""
-    from synth.errors import ConfigError
+    """An --out that equals, contains or lies inside an input, or lies inside a dataset, is
+    refused (:func:`synth.io.outputs.check_output_place`, the rule of every command)."""
+    from synth.io.outputs import check_output_place
 
-    o = _resolved(out)
-    for i in inputs:
-        r = _resolved(i)
-        if o == r or r.is_relative_to(o) or o.is_relative_to(r):
-            raise ConfigError(f"--out {out}: equals, contains or lies inside the input {i}; choose another folder")
+    check_output_place(out, [("", i) for i in inputs])
 
 
 def _say(args: argparse.Namespace):

@@ -272,9 +272,14 @@ def save_pattern(pattern: Pattern, out_dir: str | Path) -> dict[str, str]:
     dict
         ``{"png", "phase_exr", "phase_npy", "config"}`` -> file name inside ``out_dir``.
     """
+    import io
+
     import cv2
     import OpenEXR
     import yaml
+
+    from synth.io.exr import write_exr_file
+    from synth.io.files import write_bytes, write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -285,14 +290,19 @@ def save_pattern(pattern: Pattern, out_dir: str | Path) -> dict[str, str]:
         "config": "pattern.yaml",
     }
     bgr = np.ascontiguousarray(rgb_to_uint8(pattern.rgb)[..., ::-1])  # cv2 wants BGR
-    if not cv2.imwrite(str(out / names["png"]), bgr):
-        raise OSError(f"cv2 could not write {out / names['png']}")
+    ok, png = cv2.imencode(".png", bgr)  # OpenCV's default settings: the bytes of earlier versions
+    if not ok:
+        raise OSError(f"OpenCV could not encode {out / names['png']}")
+    write_bytes(out / names["png"], png.tobytes())
     phase = np.ascontiguousarray(pattern.phase_rad, dtype=np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, {"phase": phase}).write(str(out / names["phase_exr"]))
-    np.save(out / names["phase_npy"], phase)
-    with open(out / names["config"], "w", encoding="utf-8") as fh:
-        yaml.safe_dump(pattern.config.model_dump(mode="json"), fh, sort_keys=False)
+    write_exr_file(str(out / names["phase_exr"]), header, {"phase": phase})
+    # np.save straight into a file reports a short write without an errno ("N requested and M
+    # written"); the bytes are made in memory and written in one call that names the file
+    buf = io.BytesIO()
+    np.save(buf, phase)
+    write_bytes(out / names["phase_npy"], buf.getvalue())
+    write_text(out / names["config"], yaml.safe_dump(pattern.config.model_dump(mode="json"), sort_keys=False))
     return names
 
 
@@ -333,6 +343,14 @@ class PatternQuality:
         The threshold used for ``ambiguous_fraction`` (0.9).
     n_flat_windows
         Sampled windows with zero variance, left out of the statistics.
+    level_counts
+        int64 ``[n_phase_levels]``, projector pixels per distinct phase value, when the pattern
+        has at most ``n_bins`` of them (a fringe of ``period_cells`` cells has that many levels,
+        and bins then measure the bin layout, not the pattern: 16 levels leave 20 of 36 bins
+        empty); else None.
+    level_max_min_ratio, level_kl_bits
+        Flatness over those levels: max / min count, and the KL divergence to equal counts
+        (bits); None for a pattern with more levels than bins.
     """
 
     hist_edges_rad: NDArray[np.float64]
@@ -351,6 +369,9 @@ class PatternQuality:
     ambiguous_fraction: float
     ambiguous_zncc: float
     n_flat_windows: int
+    level_counts: NDArray[np.int64] | None = None
+    level_max_min_ratio: float | None = None
+    level_kl_bits: float | None = None
 
     @property
     def n_windows(self) -> int:
@@ -465,7 +486,15 @@ def pattern_quality(
     nz = p > 0
     kl_bits = float(np.sum(p[nz] * np.log2(p[nz] * n_bins)))
     max_min = float(counts.max() / counts.min()) if counts.min() > 0 else math.inf
-    n_levels = int(np.unique(pattern.phase_rad).size)
+    levels, level_counts = np.unique(pattern.phase_rad, return_counts=True)
+    n_levels = int(levels.size)
+    level_ratio = level_kl = None
+    if n_levels <= n_bins:
+        q_l = level_counts / level_counts.sum()
+        level_ratio = float(level_counts.max() / level_counts.min())
+        level_kl = float(np.sum(q_l * np.log2(q_l * n_levels)))
+    else:
+        level_counts = None
 
     rng = np.random.default_rng(seed)
     n_y = h - window_px + 1
@@ -508,4 +537,7 @@ def pattern_quality(
         ambiguous_fraction=float(np.mean(second_best > ambiguous_zncc)),
         ambiguous_zncc=ambiguous_zncc,
         n_flat_windows=n_flat,
+        level_counts=None if level_counts is None else level_counts.astype(np.int64),
+        level_max_min_ratio=level_ratio,
+        level_kl_bits=level_kl,
     )

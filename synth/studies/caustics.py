@@ -997,7 +997,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m synth.studies.caustics [--num-scenes N] [--first-seed S] [--experiment] [--quick]``:
     the sampled-scene measurement (and, with ``--experiment``, the Mitsuba experiment) as JSON."""
     import argparse
-    import json
 
     p = argparse.ArgumentParser(prog="python -m synth.studies.caustics", description=main.__doc__.split(":")[0])
     p.add_argument("--num-scenes", type=int, default=CausticStudyConfig().num_scenes)
@@ -1015,7 +1014,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         out["experiment"] = [r.as_dict() for r in aperture_experiment(rig=rig, quick=args.quick)]
     res = measure_sampled_scenes(CausticStudyConfig(num_scenes=args.num_scenes, first_seed=args.first_seed))
     out["scenes"] = res if args.per_scene else {k: v for k, v in res.items() if k != "per_scene"}
-    print(json.dumps(out, indent=2, default=float))
+    from synth.io.text import json_text
+
+    print(json_text(out), end="")
     return 0
 
 
