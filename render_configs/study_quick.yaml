@@ -1,6 +1,6 @@
 # The domain-gap study's quick preset (`synth study --mode quick`): a 2-core CPU run in <= 30 min.
 # Also a plain `synth generate --config` file. It defines the study's *nominal* camera and
-# projector; the study's factors (synth.train.study.FACTORS) are applied to it one at a time.
+# projector; the study's factors (synth.studies.domain_gap.FACTORS) are applied to it one at a time.
 #
 # The problem is shrunk, and scaled so that the physics stays that of the paper's rig:
 # * 1/12 resolution: 160x100 px, fx 170.6 px, disparity 19-56 px over z 0.5-1.5 m (ndisp 64);

@@ -1,4 +1,4 @@
-"""``synth.train.study``: the statistics (CIs against closed forms, the holds / fails / not
+"""``synth.studies.domain_gap``: the statistics (CIs against closed forms, the holds / fails / not
 resolved logic, the plateau rule, the ablation verdicts), the factors' settings against their
 physics, and the whole study on a tiny configuration (renders counted, sweeps reusing them,
 every figure recomputed from the per-seed scores it reports)."""
@@ -14,10 +14,9 @@ import pytest
 import torch
 
 from synth.errors import ConfigError
-from synth.train.study import (
+from synth.studies.domain_gap import (
     ABLATION_NETS,
     CLAIMS,
-    CROSSTALK_LEAK,
     FACTORS,
     STUDY_MODES,
     TABLE_RUNS,
@@ -28,7 +27,6 @@ from synth.train.study import (
     PlateauConfig,
     StudyConfig,
     compare,
-    errorbar_plot_png,
     evaluate_claim,
     factor_verdict,
     mean_ci,
@@ -37,6 +35,8 @@ from synth.train.study import (
     run_study,
     study_config,
 )
+from synth.studies.domain_gap.factors import CROSSTALK_LEAK
+from synth.studies.domain_gap.plots import errorbar_plot_png
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: Student-t quantiles t_{0.975, dof} from tables (not from scipy): dof 1, 2, 4.
@@ -343,3 +343,38 @@ def res_config(res):
     c["train"] = {**c["train"], "crop_hw": tuple(c["train"]["crop_hw"])}
     c["plateau"] = PlateauConfig(**c["plateau"])
     return c
+
+
+# --------------------------------------------------------------------------------------------
+# The package's shape (issue 18, part 3)
+# --------------------------------------------------------------------------------------------
+
+
+def test_the_study_package_keeps_its_shape():
+    import ast
+    from pathlib import Path
+
+    import synth.studies.domain_gap as pkg
+
+    root = Path(pkg.__file__).parent
+    pools, plotting = {}, {}
+    for path in sorted(root.glob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        assert len(text.splitlines()) <= 400, f"{path.name}: {len(text.splitlines())} lines (at most 400)"
+        for node in ast.walk(ast.parse(text)):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            for n in names:
+                if n.split(".")[0] in ("multiprocessing", "concurrent"):
+                    pools.setdefault(path.name, set()).add(n)
+                if n.split(".")[0] == "matplotlib":
+                    plotting.setdefault(path.name, set()).add(n)
+    # every process pool of the study goes through one helper (the lead swaps it for the
+    # project's executor), and matplotlib is the plots module's business only
+    assert set(pools) == {"jobs.py"} and set(plotting) == {"plots.py"}
+    jobs = ast.parse((root / "jobs.py").read_text(encoding="utf-8"))
+    users = {f.name for f in ast.walk(jobs) if isinstance(f, ast.FunctionDef)
+             and any(isinstance(n, (ast.Import, ast.ImportFrom)) and any(
+                 (a.name if isinstance(n, ast.Import) else n.module or "").split(".")[0] in ("multiprocessing", "concurrent")
+                 for a in n.names) for n in ast.walk(f))}
+    assert users == {"_map"}

@@ -1,5 +1,5 @@
 """``synth study --mode quick --out DIR``: the paper's Table 1 with seeds and intervals, and a
-factor-by-factor ablation, on synthetic data (:mod:`synth.train.study`)."""
+factor-by-factor ablation, on synthetic data (:mod:`synth.studies.domain_gap`)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--mode", choices=["quick", "full"], default="quick",
-                   help="preset of synth.train.study.STUDY_MODES")
+                   help="preset of synth.studies.domain_gap.STUDY_MODES")
     p.add_argument("--out", metavar="DIR", type=Path, required=True, help="study folder")
     p.add_argument("--config", metavar="YAML", default=None,
                    help="synth generate config of every render (default: render_configs/study_<mode>.yaml)")
@@ -54,7 +54,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from synth.train.study import format_table, rewrite_report, run_study, study_config
+    from synth.studies.domain_gap import format_table, rewrite_report, run_study, study_config
 
     over: dict[str, Any] = {}
     if args.config is not None:

@@ -14,8 +14,9 @@ Modules (importing this package never imports torch; the modules marked torch do
 :mod:`synth.train.pointcloud`  disparity -> coloured PLY point cloud, depth (error) maps
 :mod:`synth.train.models`      stereo network registry and the small CPU baseline (torch)
 :mod:`synth.train.loop`        ``synth train``: AdamW + one-cycle, checkpoints, resume (torch)
-:mod:`synth.train.study`       ``synth study``: the domain-gap study of the paper's Table 1
 =============================  ==============================================================
+
+The domain-gap study (``synth study``) built on these is :mod:`synth.studies.domain_gap`.
 
 Why the augmentations are restricted: the pattern codes the projector column in the *ratios* of
 R, G, B (the wrapped phase φ of eqs. 1-3). Hue jitter, desaturation, channel swaps or any other
@@ -26,4 +27,4 @@ augmentation offered, and only for radiometric (``rgb``) input. See :mod:`synth.
 
 from __future__ import annotations
 
-__all__ = ["augment", "baselines", "dataset", "export", "loop", "metrics", "models", "onthefly", "pointcloud", "samples", "study"]
+__all__ = ["augment", "baselines", "dataset", "export", "loop", "metrics", "models", "onthefly", "pointcloud", "samples"]
