@@ -208,3 +208,55 @@ def test_cli_bad_arguments_return_2(tmp_path, capsys):
     grey = tmp_path / "grey.png"
     cv2.imwrite(str(grey), np.zeros((4, 4), np.uint8))
     assert main(["ppn", str(grey), str(grey), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_cos_sin_visibility_carries_no_albedo():
+    # I = ρ (a + b cos(φ + shift) + e): the visibility V = M / Ī = b / (a + e) for every albedo ρ
+    a, b, e = 0.3, 0.15, 0.1
+    phi = np.linspace(-3.0, 3.0, 40)[None, :]
+    rows = [rho * (three_step(phi, a, b) + e) for rho in (0.1, 0.4, 1.0)]
+    cfg = PpnConfig(min_modulation=0.0, encoding="cos_sin_visibility")
+    enc = [ppn_to_u8(ppn(r.astype(np.float32), cfg), cfg.encoding) for r in rows]
+    expected = round(255 * b / (a + e))  # 96 (b / (a + e) = 0.375)
+    for im in enc:
+        assert np.all(im[..., 2] == expected)
+        assert np.array_equal(im[..., :2], enc[0][..., :2])  # cos, sin as cos_sin_mod's
+    mod = ppn_to_u8(ppn(rows[0].astype(np.float32), cfg), "cos_sin_mod")
+    assert np.array_equal(mod[..., :2], enc[0][..., :2])
+    # the modulation channel of cos_sin_mod does carry the albedo
+    assert len({int(ppn_to_u8(ppn(r.astype(np.float32), cfg), "cos_sin_mod")[0, 0, 2]) for r in rows}) == 3
+    # masked pixels: the neutral (128, 128, 0)
+    masked = ppn_to_u8(ppn(np.zeros((2, 3, 3), np.float32), PpnConfig()), "cos_sin_visibility")
+    assert np.all(masked == np.array([128, 128, 0], np.uint8))
+
+
+def test_ppn_decodes_the_8_bit_image_when_asked():
+    """``ppn.source: image_u8`` decodes the camera's 8-bit output (its tone curve undone), not the
+    ISP's float output; the reference: numpy's sRGB decode of the same PNG bytes and atan2."""
+    from synth.camera.isp import IspConfig
+    from synth.camera.pipeline import CameraSetup, develop_camera, temporal_noise_rng
+    from synth.camera.sensor import SensorConfig
+    from synth.rig.geometry import RigConfig, build_rig
+    from synth.rig.lens import CameraOpticsConfig
+
+    cam = build_rig(RigConfig(resolution_scale=0.05), 1280, 720).left
+    rng = np.random.default_rng(3)
+    phi = rng.uniform(-np.pi, np.pi, (cam.height_px, cam.width_px))
+    proj = (three_step(phi, 0.5, 0.4) * 4e17).astype(np.float32)
+    amb = np.full_like(proj, 4e16)
+    setup = CameraSetup(cam, CameraOpticsConfig(model="pinhole"), SensorConfig(), IspConfig(tone="srgb"),
+                        "camera_qe_imx249_approx")
+    lin_cfg, u8_cfg = PpnConfig(), PpnConfig(source="image_u8")
+    a = develop_camera(proj, amb, setup, lin_cfg, "D65", temporal_noise_rng(1, 0))
+    b = develop_camera(proj, amb, setup, u8_cfg, "D65", temporal_noise_rng(1, 0))
+    assert np.array_equal(a.rgb_u8, b.rgb_u8) and np.array_equal(a.ppn_u8, ppn_to_u8(ppn(a.linear_rgb, lin_cfg)))
+    y = b.rgb_u8.astype(np.float64) / 255.0
+    lin = np.where(y <= 0.04045, y / 12.92, ((y + 0.055) / 1.055) ** 2.4)  # IEC 61966-2-1
+    r, g, bl = lin[..., 0], lin[..., 1], lin[..., 2]
+    ref = np.arctan2(math.sqrt(3) * (bl - r), 2 * g - r - bl)
+    ok = b.ppn.mask
+    assert ok.mean() > 0.9
+    assert np.max(np.abs(circ_diff(b.ppn.phase_rad[ok], ref[ok]))) < 1e-5  # float32 vs float64
+    # the 8-bit decode differs from the float one (quantisation): the source is really the PNG
+    assert np.max(np.abs(circ_diff(b.ppn.phase_rad[ok], a.ppn.phase_rad[ok]))) > 1e-3
+    assert "8-bit" in b.info["ppn"]["input"] and "linear" in a.info["ppn"]["input"]

@@ -119,7 +119,8 @@ def develop_camera(
     RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``).
 
     PPN runs on the rectified linear output of the ISP (before the tone curve), which is where
-    the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes.
+    the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes; with
+    ``ppn.source: image_u8`` on the 8-bit output image, its tone curve inverted.
     """
     plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
     lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
@@ -131,13 +132,18 @@ def develop_camera(
                                         "device_gain": list(setup.projector_gain)}
     resample = None if plan.rect_maps is None else functools.partial(rectify, plan=plan)
     rgb_u8, linear, i_info = process_raw(raw, setup.sensor, setup.isp, illuminant, resample)
-    p = ppn(linear, ppn_cfg)
+    if ppn_cfg.source == "image_u8":  # decode what the camera delivers, as a real capture
+        p = ppn(rgb_u8, ppn_cfg.model_copy(update={"inverse_tone": setup.isp.tone, "gamma": setup.isp.gamma}))
+        ppn_input = f"camera 8-bit image (im*.png), the ISP's {setup.isp.tone} tone curve inverted, rectified"
+    else:
+        p = ppn(linear, ppn_cfg)
+        ppn_input = "isp linear output (before tone curve), rectified"
     p_u8 = ppn_to_u8(p, ppn_cfg.encoding, ppn_cfg.modulation_full_scale)
     info = {
         "optics": plan.info(),
         "sensor": s_info,
         "isp": i_info,
-        "ppn": {**p.info(), "encoding": ppn_cfg.encoding, "input": "isp linear output (before tone curve), rectified",
+        "ppn": {**p.info(), "encoding": ppn_cfg.encoding, "input": ppn_input,
                 "config": ppn_cfg.model_dump(mode="json")},
         "illuminant_for_wb_ccm": str(illuminant),
     }

@@ -39,7 +39,13 @@ creates false edges, and any interpolation (resizing, bilinear warping, augmenta
 wrap produces meaningless mid-grey values. ``cos_sin_mod`` (the default) stores
 (128 + 127 cos φ, 128 + 127 sin φ, 255 M / modulation_full_scale): continuous across the wrap,
 interpolation-safe, and the third channel tells the network where the phase is trustworthy;
-masked (low-modulation) pixels become the neutral (128, 128, 0). ``phase_gray`` maps φ linearly
+masked (low-modulation) pixels become the neutral (128, 128, 0). Its third channel is ρ b: it
+carries the albedo ρ, so a network fed it sees the surface texture as well as the code.
+``cos_sin_visibility`` is phase-only in that sense: its third channel is the fringe visibility
+V = M / Ī (Ī = (R + G + B) / 3 = ρ a + o, the mean of the three shifts), which for
+I = ρ (a + b cos(...) + e) (e: the ambient light the surface reflects) is b / (a + e): the albedo
+cancels, what is left is how strongly the pattern stands out of the ambient light.
+``phase_gray`` maps φ linearly
 to 0..255 in all three channels (masked -> 0): simple and compatible with the paper's figures,
 but it has the wrap discontinuity described above.
 """
@@ -178,6 +184,13 @@ class PpnConfig(StrictModel):
         "real captures). Integer input is scaled by its dtype's max first.",
     )
     gamma: float = Field(2.2, gt=0, description="Exponent of inverse_tone='gamma'.")
+    source: Literal["isp_linear", "image_u8"] = Field(
+        "isp_linear",
+        description="What synth generate decodes: 'isp_linear', the ISP's float linear output (before its tone "
+        "curve and the 8-bit quantisation); 'image_u8', the camera's 8-bit output image (im*.png) with the ISP's "
+        "tone curve inverted (inverse_tone and gamma are then the ISP's), as a real capture is decoded, so that an "
+        "RGB input and a PPN input carry the same developed camera output at the same bit depth.",
+    )
 
     @field_validator("decoder")
     @classmethod
@@ -208,6 +221,8 @@ class PpnResult:
         Name of the decoder that produced ``phase_rad``.
     threshold
         The absolute modulation threshold that was applied.
+    mean
+        float32 [H, W], Ī = (R + G + B) / 3 in the linear input's units (None when not computed).
     """
 
     phase_rad: F32Array
@@ -215,6 +230,7 @@ class PpnResult:
     mask: npt.NDArray[np.bool_]
     decoder: str
     threshold: float
+    mean: F32Array | None = None
 
     def info(self) -> dict[str, Any]:
         return {
@@ -266,7 +282,7 @@ def ppn(rgb: npt.ArrayLike, cfg: PpnConfig | None = None) -> PpnResult:
     mask = modulation >= np.float32(threshold)
     # NaN input gives NaN modulation and is masked by the comparison above.
     phase[~mask] = 0.0
-    return PpnResult(phase, modulation, mask, cfg.decoder, threshold)
+    return PpnResult(phase, modulation, mask, cfg.decoder, threshold, np.mean(a, axis=2, dtype=np.float32))
 
 
 # ------------------------------------------------------------------------------------------
@@ -295,6 +311,18 @@ def _enc_cos_sin_mod(result: PpnResult, modulation_full_scale: float) -> U8Array
     out[~result.mask] = (128.0, 128.0, 0.0)
     np.rint(out, out=out)
     return out.astype(np.uint8)
+
+
+@ENCODINGS.register("cos_sin_visibility")
+def _enc_cos_sin_visibility(result: PpnResult, modulation_full_scale: float) -> U8Array:
+    if result.mean is None:
+        raise ConfigError("ppn.encoding cos_sin_visibility: the PPN result carries no mean intensity")
+    out = _enc_cos_sin_mod(result, modulation_full_scale)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(result.mean > 0, result.modulation / result.mean, 0.0).astype(np.float32)
+    v = np.rint(np.clip(v, 0.0, 1.0) * np.float32(255.0))
+    out[..., 2] = np.where(result.mask, v, 0.0).astype(np.uint8)
+    return out
 
 
 @ENCODINGS.register("phase_gray")
