@@ -1,14 +1,16 @@
 # The domain-gap study's full preset (`synth study --mode full`), for a GPU node / cluster:
 # the paper's rig at 1/2 resolution (960x600 px, fx 1024 px, disparity 113-338 px, ndisp 352),
-# production spp. The speckle keeps its 4 px cells (~2.7 camera px per cell at this resolution).
+# production spp. The speckle has 5 px cells (~3.3 camera px per cell at this resolution; the
+# default 4 px gives 2.7).
 # The sensor is a 2x2 bin of the native pixel (full well, dark current, 1/gain x4; read noise and
 # DSNU x2), so that auto exposure stays above one DLP colour cycle as at full resolution.
-# Nominal camera and projector as in study_quick.yaml.
+# Source sampler, nominal camera and projector, PPN input and encoding as in study_quick.yaml.
 schema_version: 1
 seed: 100
 rig:
   resolution_scale: 0.5
 pattern:
+  cell_px: 5
   precompensate: true
 render:
   projector_spp: 64
@@ -16,9 +18,10 @@ render:
   projector_max_depth: 3
   ambient_max_depth: 3
 scene:
-  # dim lab to daylight from a window (the study's ambient factor is swept on top)
-  ambient_ratio_range: [0.02, 3.0]
-  p_texture: 0.8
+  # a dim lab to a bright office
+  ambient_ratio_range: [0.02, 0.5]
+  ambient_illuminants: [D65, D50, LED-B3]
+  p_texture: 0.2
   texture_period_m: [0.01, 0.1]
 camera:
   sensor:
@@ -32,3 +35,6 @@ camera:
     model: thinlens
     lateral_ca_ppm: [0.0, 0.0, 0.0]
     defocus: none
+ppn:
+  source: image_u8
+  encoding: cos_sin_visibility

@@ -22,7 +22,7 @@ from synth.train.loop import (
     read_log,
     train,
 )
-from synth.train.models import MODELS, SmallStereoNet, groupwise_correlation_volume
+from synth.train.models import MODELS, SmallStereoNet, groupwise_correlation_volume, soft_argmin, warp_right_to_left
 
 pytestmark = pytest.mark.render
 
@@ -54,6 +54,37 @@ def test_correlation_volume_peaks_at_the_shift():
     vol = groupwise_correlation_volume(f, shifted, 6, 2)
     assert vol.shape == (1, 2, 6, 4, 20)
     assert (vol[0, :, :, :, 8:].mean((0, 2, 3)).argmax() == 3).item()
+
+
+def test_warp_reproduces_a_shifted_image():
+    # right image = left shifted left by d: seen from the left view it is the left image again
+    left = torch.rand(1, 3, 6, 40)
+    right = torch.zeros_like(left)
+    right[..., :-5] = left[..., 5:]  # x_r = x_l - 5
+    warped = warp_right_to_left(right, torch.full((1, 1, 6, 40), 5.0))
+    assert torch.allclose(warped[..., 5:], left[..., 5:], atol=1e-5)  # float32 grid coordinates: ~1e-6
+    half = warp_right_to_left(right, torch.full((1, 1, 6, 40), 4.5))  # bilinear between x - 4 and x - 5
+    assert torch.allclose(half[..., 6:-1], 0.5 * (right[..., 2:-5] + right[..., 1:-6]), atol=1e-5)
+
+
+def test_full_resolution_regression_is_not_quantised():
+    """The 1-px levels of ``full_res_regression``: scores peaked at 4-px level l give 4 l exactly;
+    equal scores at levels l and l + 1 give the linear-interpolation optimum 4 l + 2."""
+    m = SmallStereoNet(32, full_res_regression=True, refine=False)
+    w = m.level_weights  # [4 (L - 1) + 1, L] = [29, 8]
+    assert w.shape == (29, 8) and torch.allclose(w.sum(1), torch.ones(29))
+    one = torch.full((1, 8, 1, 1), -30.0)
+    one[0, 3] = 30.0
+    fine = torch.einsum("kl,blhw->bkhw", w, one)
+    assert soft_argmin(fine).item() == pytest.approx(12.0, abs=1e-3)
+    two = torch.full((1, 8, 1, 1), -30.0)
+    two[0, 3] = two[0, 4] = 30.0
+    assert soft_argmin(torch.einsum("kl,blhw->bkhw", w, two)).item() == pytest.approx(14.0, abs=1e-3)
+    x = torch.rand(1, 3, 24, 40) * 255
+    assert m(x, x).shape == (1, 1, 24, 40)
+    assert SmallStereoNet(32, refine="warp", full_res_regression=True)(x, x).shape == (1, 1, 24, 40)
+    with pytest.raises(ValueError, match="refine"):
+        SmallStereoNet(32, refine="warpp")
 
 
 def test_sequence_loss_weights_and_mask():

@@ -29,8 +29,16 @@ The small network (``"small"``, :class:`SmallStereoNet`), about 0.2 M parameters
 3. cost aggregation (:data:`AGGREGATIONS`): by default a 2-D hourglass over the volume with the
    disparity levels as channels plus the left features (fast on a CPU); ``"3d"``: three 3x3x3
    conv layers (8 channels, one residual);
-4. soft-argmin over the D/4 levels, times 4, and bilinear upsampling to full resolution;
-5. a 2-D refinement of the upsampled disparity guided by the left image (a residual).
+4. soft-argmin over the D/4 levels, times 4, and bilinear upsampling to full resolution; with
+   ``full_res_regression`` the scores are first interpolated to 1-px disparity levels (linearly
+   along the disparity, bilinearly in the image) and the soft-argmin runs at full resolution, as
+   GwcNet / PSMNet regress from their upsampled volume: a peaked distribution over 4-px levels
+   then no longer quantises the disparity to multiples of 4 px;
+5. a 2-D refinement of the upsampled disparity guided by the left image (a residual); with
+   ``refine="warp"`` the refinement also sees the right image warped by the current disparity and
+   its difference to the left one (the photometric residual of iResNet / StereoDRNet), so it can
+   correct the sub-pixel error that the 1/4-resolution volume leaves (soft-argmin over 4-px
+   levels), not only smooth it.
 
 Everything is pure PyTorch, without BatchNorm (GroupNorm instead), so CPU runs are deterministic
 and a small batch trains stably.
@@ -153,6 +161,36 @@ class Aggregation3d(nn.Module):
         return self.out(F.leaky_relu(v + self.mid(v), 0.1))[:, 0]
 
 
+def warp_right_to_left(img_r: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
+    """The right image seen from the left view: ``out[..., y, x] = img_r[..., y, x - d(y, x)]``
+    (bilinear, border-replicated), [B, C, H, W] for a [B, 1, H, W] disparity in px."""
+    b, _, h, w = img_r.shape
+    xs = torch.arange(w, dtype=disp.dtype, device=disp.device).view(1, 1, 1, w) - disp
+    ys = torch.arange(h, dtype=disp.dtype, device=disp.device).view(1, 1, h, 1).expand_as(xs)
+    grid = torch.stack([2.0 * xs / max(w - 1, 1) - 1.0, 2.0 * ys / max(h - 1, 1) - 1.0], dim=-1)[:, 0]
+    return F.grid_sample(img_r, grid, mode="bilinear", padding_mode="border", align_corners=True)
+
+
+class WarpRefinement(nn.Module):
+    """Residual disparity refinement from [disparity / max_disp, left, warped right, left - warped
+    right] (10 channels at full resolution): a 3x3 conv, dilated residual blocks (dilation 1, 2,
+    4, 1) and a 3x3 conv to one channel, the correction in px."""
+
+    def __init__(self, k: int = 24) -> None:
+        super().__init__()
+        self.inp = _conv(10, k)
+        self.blocks = nn.ModuleList(nn.Sequential(nn.Conv2d(k, k, 3, 1, d, dilation=d, bias=False), nn.GroupNorm(4, k),
+                                                  nn.LeakyReLU(0.1)) for d in (1, 2, 4, 1))
+        self.out = nn.Conv2d(k, 1, 3, 1, 1)
+
+    def forward(self, disp: torch.Tensor, x1: torch.Tensor, x2: torch.Tensor, max_disp: float) -> torch.Tensor:
+        w2 = warp_right_to_left(x2, disp)
+        a = self.inp(torch.cat([disp / max_disp, x1, w2, x1 - w2], 1))
+        for blk in self.blocks:
+            a = a + blk(a)
+        return self.out(a)
+
+
 #: Cost aggregation of :class:`SmallStereoNet`: name -> class(groups, levels, feat_channels, k).
 AGGREGATIONS: Registry[type[nn.Module]] = Registry("cost aggregation")
 AGGREGATIONS.add("2d", Aggregation2d)
@@ -175,13 +213,20 @@ class SmallStereoNet(nn.Module):
     agg_channels
         Width of the aggregation (default 32 for 2-D, 8 for 3-D).
     refine
-        Add the image-guided 2-D residual refinement at full resolution.
+        ``True`` (or ``"image"``): the image-guided 2-D residual refinement at full resolution;
+        ``"warp"``: :class:`WarpRefinement` (left image, warped right image and their
+        difference); ``False``: none.
+    refine_channels
+        Width of the ``"warp"`` refinement.
+    full_res_regression
+        Soft-argmin over 1-px levels at full resolution (see the module docstring, step 4).
     """
 
     stride = 4
 
     def __init__(self, max_disp: int = 96, channels: int = 32, groups: int = 4, aggregation: str = "2d",
-                 agg_channels: int | None = None, refine: bool = True) -> None:
+                 agg_channels: int | None = None, refine: bool | str = True, refine_channels: int = 24,
+                 full_res_regression: bool = False) -> None:
         super().__init__()
         if max_disp < self.stride:
             raise ValueError(f"max_disp must be >= {self.stride}, got {max_disp}")
@@ -192,7 +237,26 @@ class SmallStereoNet(nn.Module):
         agg = AGGREGATIONS.get_method(aggregation, key="model_kwargs.aggregation")
         k = agg_channels if agg_channels is not None else (32 if aggregation == "2d" else 8)
         self.aggregation = agg(groups, self.levels, channels, k)
-        self.refine = nn.Sequential(_conv(4, 16), _conv(16, 16), nn.Conv2d(16, 1, 3, 1, 1)) if refine else None
+        if refine not in (True, False, "image", "warp"):
+            raise ValueError(f"refine must be true, false, 'image' or 'warp', got {refine!r}")
+        self.refine_kind = "image" if refine is True else refine
+        self.full_res_regression = bool(full_res_regression)
+        if self.full_res_regression:
+            # linear interpolation along the disparity: level k (px) of the 1-px volume from
+            # levels k // 4 and k // 4 + 1 of the 4-px one (k = 4l is level l exactly)
+            n = self.stride * (self.levels - 1) + 1
+            w = torch.zeros(n, self.levels)
+            for k in range(n):
+                lo, f = divmod(k, self.stride)
+                w[k, lo] += 1.0 - f / self.stride
+                if f:
+                    w[k, lo + 1] += f / self.stride
+            self.register_buffer("level_weights", w, persistent=False)
+        self.refine: nn.Module | None = None
+        if self.refine_kind == "image":
+            self.refine = nn.Sequential(_conv(4, 16), _conv(16, 16), nn.Conv2d(16, 1, 3, 1, 1))
+        elif self.refine_kind == "warp":
+            self.refine = WarpRefinement(refine_channels)
 
     def forward(self, img1: torch.Tensor, img2: torch.Tensor) -> torch.Tensor:
         h, w = img1.shape[-2:]
@@ -205,10 +269,16 @@ class SmallStereoNet(nn.Module):
         f1, f2 = self.features(x1), self.features(x2)
         vol = groupwise_correlation_volume(f1, f2, self.levels, self.groups)
         scores = self.aggregation(vol, f1)  # [B, D/4, h/4, w/4]
-        d4 = soft_argmin(scores)
-        disp = F.interpolate(d4 * self.stride, size=x1.shape[-2:], mode="bilinear", align_corners=False)
-        if self.refine is not None:
+        if self.full_res_regression:
+            fine = torch.einsum("kl,blhw->bkhw", self.level_weights, scores)
+            disp = soft_argmin(F.interpolate(fine, size=x1.shape[-2:], mode="bilinear", align_corners=False))
+        else:
+            d4 = soft_argmin(scores)
+            disp = F.interpolate(d4 * self.stride, size=x1.shape[-2:], mode="bilinear", align_corners=False)
+        if self.refine_kind == "image":
             disp = disp + self.refine(torch.cat([disp / self.max_disp, x1], 1))
+        elif self.refine_kind == "warp":
+            disp = disp + self.refine(disp, x1, x2, float(self.max_disp))
         return disp[..., :h, :w]
 
 

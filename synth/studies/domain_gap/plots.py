@@ -92,31 +92,38 @@ def line_plot_png(path: str | Path, x: Sequence[float], series: dict[str, Sequen
 
 
 def training_plot(result: dict[str, Any], out: Path) -> Path:
-    steps = sorted({s for run in result["training"].values() for r in run.values() for s in r["val_steps"]})
-    series = {}
-    for name, seeds in result["training"].items():
-        for seed, r in seeds.items():
-            m = dict(zip(r["val_steps"], r["val_epe"]))
-            series[f"{name} s{seed}"] = [m.get(s, float("nan")) for s in steps]
-    return line_plot_png(out / "training_val_epe.png", steps, series, "step", "val EPE (px)",
-                         "in-domain validation EPE per run and seed")
+    """Training loss (window means) of every run and replicate."""
+    series, xs = {}, None
+    for key, r in result["training"].items():
+        curve = r.get("loss_curve") or []
+        if curve:
+            xs = [c[0] for c in curve]
+            series[key] = [c[1] for c in curve]
+    return line_plot_png(out / "training_loss.png", xs or [0], series, "step", "training loss",
+                         "training loss per run and replicate (window means)")
 
 
 def table_plot(result: dict[str, Any], out: Path) -> Path:
-    rows = result["rows"]
-    labels = [f"{r['run'].replace('textured', 'tex').replace('speckle', 'spk')}>{r['eval_input']}" for r in rows]
-    series = {"target EPE": ([r["epe"]["mean"] for r in rows], [r["epe"]["half_width"] for r in rows])}
+    """Target EPE per table row, on the target and on the target's scenes with the source camera."""
+    a = result["analysis"]
+    rows = a["target_table"]
+    labels = [f"{r['run'].replace('textured', 'tex').replace('speckle', 'spk')}>{r['input']}" for r in rows]
+    series = {}
+    for key, name in (("target_table", "target"), ("target_scenes_table", "target scenes, source camera")):
+        rs = a[key]
+        series[name] = ([r["epe"]["estimate"] for r in rs],
+                        [max(r["epe"]["estimate"] - r["epe"]["lo"], r["epe"]["hi"] - r["epe"]["estimate"]) for r in rs])
     return errorbar_plot_png(out / "table1_epe.png", labels, series, "trained on > target input", "EPE (px)",
-                             "Table 1 on the real-like target (95 % CI over seeds)", size_wh=(900, 480))
+                             "Table 1: target EPE (95 % crossed-bootstrap interval)", size_wh=(900, 480))
 
 
-def ablation_plot(name: str, a: dict[str, Any], out: Path) -> Path:
-    pts = a["points"]
-    labels = [f"{p['strength']:g}" for p in pts]
+def ablation_plot(name: str, label: str, unit: str, ab: dict[str, Any], out: Path) -> Path:
+    pts = ab["points"]
     series: dict[str, tuple[list[float], list[float]]] = {}
     for lab in ABLATION_NETS:
-        series[lab] = ([p[lab]["epe"]["mean"] for p in pts], [p[lab]["epe"]["half_width"] for p in pts])
+        e = [p[lab]["epe"] for p in pts]
+        series[lab] = ([x["estimate"] for x in e], [max(x["estimate"] - x["lo"], x["hi"] - x["estimate"]) for x in e])
     for ti in INPUTS:
         series[f"SGBM {ti.upper()}"] = ([p[f"SGBM {ti.upper()}"] for p in pts], [0.0] * len(pts))
-    return errorbar_plot_png(out / f"ablation_{name}.png", labels, series, f"{a['label']} ({a['unit']})", "EPE (px)",
-                             f"EPE vs {a['label']} (95 % CI over seeds)")
+    return errorbar_plot_png(out / f"ablation_{name}.png", [f"{p['strength']:g}" for p in pts], series,
+                             f"{label} ({unit})", "EPE (px)", f"EPE vs {label} (95 % crossed-bootstrap interval)")

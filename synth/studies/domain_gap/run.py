@@ -1,36 +1,47 @@
-"""``run_study``: renders, sweeps, training, scoring and the report, in that order; each stage
-skips the work whose output is complete, so an interrupted study resumes."""
+"""``run_study``: renders, sweeps, the noise budget, training, scoring, then the analysis and the
+report; each stage skips the work whose output is complete, so an interrupted study resumes.
+
+``study.json`` holds everything the report says, keyed by name (never by completion order), with
+paths relative to the study folder; only ``timings`` and ``load`` (and the ``seconds`` of each
+record) depend on the machine and its load. Two runs of the same mode and seeds give the same
+file apart from those (``tests/test_study.py`` runs a tiny study twice).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import platform
 import resource
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from synth.errors import ConfigError
-from synth.studies.domain_gap.data import _near_z, all_folders, generate, merge_settings, read_nominal
+from synth.studies.domain_gap.data import (
+    dataset_digest,
+    generate,
+    load_render_config,
+    merge_settings,
+    read_nominal,
+    replicate_root,
+)
 from synth.studies.domain_gap.factors import FACTORS
-from synth.studies.domain_gap.jobs import RUN_MODEL, _map, _score_job, _sweep_job, _train_job
-from synth.studies.domain_gap.plan import ABLATION_NETS, INPUTS, STUDY_MODES, TABLE_RUNS, TRAIN_RUNS, StudyConfig
-from synth.studies.domain_gap.report import format_table, full_mode_estimate, write_report
-from synth.studies.domain_gap.statistics import CLAIMS, MeanCI, evaluate_claim, factor_verdict, mean_ci
+from synth.studies.domain_gap.jobs import _map, score_job, sweep_job, torch_settings, train_job
+from synth.studies.domain_gap.plan import ABLATION_NETS, INPUTS, TABLE_RUNS, TRAIN_RUNS, StudyConfig
 
-
-# Load and timings
-# --------------------------------------------------------------------------------------------
+#: Keys of study.json (at any depth) that depend on the machine or its load, not on the study.
+TIMING_KEYS = ("timings", "load", "seconds", "train_seconds", "wall_seconds", "rendered_now")
 
 
 class LoadMonitor:
-    """Samples the 1-minute load average every ``period_s`` in a thread (other users of the
-    CPU show up as load beyond what the study itself uses)."""
+    """Samples the 1-minute load average every ``period_s`` in a thread (other users of the CPU
+    show up as load beyond what the study itself uses)."""
 
     def __init__(self, period_s: float = 5.0) -> None:
         self.samples: list[float] = []
@@ -57,242 +68,225 @@ def _cpu_seconds() -> float:
     return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
 
 
-# --------------------------------------------------------------------------------------------
-# The study
-# --------------------------------------------------------------------------------------------
+def plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [plain(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
 
 
-def _ci_of(rows: Sequence[dict[str, float]], key: str) -> MeanCI:
-    return mean_ci(r[key] for r in rows)
+class _Stages:
+    def __init__(self, log: Callable[[str], None]) -> None:
+        self.log, self.wall, self.cpu = log, {}, {}
+
+    def start(self, name: str) -> None:
+        self.log(f"[study] {name} ...")
+        self._t, self._c, self._name = time.perf_counter(), _cpu_seconds(), name
+
+    def stop(self) -> None:
+        self.wall[self._name] = round(time.perf_counter() - self._t, 1)
+        self.cpu[self._name] = round(_cpu_seconds() - self._c, 1)
+
+
+def _renders(cfg: StudyConfig, out: Path, progress: bool) -> tuple[dict[str, Path], dict[str, Any], Any]:
+    """Every Mitsuba render of the study (deduplicated by seed and overrides)."""
+    roots: dict[str, Path] = {}
+    records: dict[str, Any] = {}
+    by_key: dict[str, str] = {}
+
+    def render(name: str, num: int, seed: int, over: dict[str, Any]) -> None:
+        key = json.dumps([num, seed, over], sort_keys=True)
+        if key in by_key:
+            roots[name] = roots[by_key[key]]
+            records[name] = {"same_as": by_key[key], "seed": seed, "overrides": over}
+            return
+        rec = generate(cfg, out / "renders" / name, num, seed, over, progress)
+        roots[name], records[name], by_key[key] = out / "renders" / name, rec, name
+
+    render("source", cfg.num_source, cfg.source_seed, {})
+    render("sceneflow", cfg.num_sceneflow, cfg.sceneflow_seed, dict(cfg.sceneflow_scene))
+    render("target_scenes", cfg.num_target, cfg.target_seed, dict(cfg.target_scene))
+    r_abl = cfg.ablation_ratio_rendered
+    abl_over = {**cfg.target_scene, **cfg.ablation_render, "scene.ambient_ratio_range": [r_abl, r_abl]}
+    render("ablation", cfg.num_target, cfg.target_seed, abl_over)
+    nominal = read_nominal(roots["ablation"], r_abl)
+    tr = merge_settings((n, FACTORS[n].settings(s, nominal)) for n, s in cfg.target_factors.items() if FACTORS[n].needs_render)
+    render("target_render", cfg.num_target, cfg.target_seed, {**cfg.target_scene, **tr})
+    for name, strengths in cfg.factors.items():
+        if FACTORS[name].needs_render:
+            for s in strengths[1:]:
+                render(f"ablation_{name}_{s:g}", cfg.num_target, cfg.target_seed,
+                       {**abl_over, **FACTORS[name].settings(s, nominal)})
+    return roots, records, nominal
+
+
+def _ablation_plan(cfg: StudyConfig, roots: dict[str, Path], nominal: Any) -> tuple[dict[str, list], dict[str, tuple]]:
+    """Ablation points per factor and the sweeps they need: point name -> (source render, settings)."""
+    base = FACTORS["ambient"].settings(cfg.ablation_ambient_ratio, nominal)
+    # factors that scale the light (the noise factor's smaller pixel) act on the nominal point's level
+    nominal = dataclasses.replace(nominal, ambient_level=base["ambient.level"])
+    sweeps: dict[str, tuple[str, dict[str, Any]]] = {}
+    by_key: dict[str, str] = {}
+    points: dict[str, list] = {}
+    for name, strengths in cfg.factors.items():
+        f = FACTORS[name]
+        pts = []
+        for k, s in enumerate(strengths):
+            src = f"ablation_{name}_{s:g}" if f.needs_render and k else "ablation"
+            settings = {**base, **({} if f.needs_render else f.settings(s, nominal))}
+            key = json.dumps([src, settings], sort_keys=True)
+            if key not in by_key:
+                by_key[key] = "nominal" if settings == base and src == "ablation" else f"{name}_s{k}"
+                sweeps[by_key[key]] = (src, settings)
+            pts.append({"factor": name, "strength": s, "index": k, "point": by_key[key], "render": src,
+                        "settings": f.settings(s, nominal)})
+        points[name] = pts
+    return points, sweeps
 
 
 def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = True,
               log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the whole study into ``out_dir`` (each stage skips the work whose output is complete,
-    so an interrupted study resumes). Returns the result written to ``out_dir/study.json`` and
-    writes the report ``study.md`` with its PNG plots."""
-    import platform
-
+    """Run the whole study into ``out_dir``; returns the result written to ``study.json`` and
+    writes the report ``study.md`` with its plots."""
     import torch
 
+    from synth.studies.domain_gap.analysis import analyse
+    from synth.studies.domain_gap.noise_budget import budget
+    from synth.studies.domain_gap.report import write_outputs
     from synth.train.loop import TrainConfig
 
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
-    cpu: dict[str, float] = {}
-    t_all, c_all = time.perf_counter(), _cpu_seconds()
-    load_start = os.getloadavg()
+    rel = lambda p: os.path.relpath(p, out)  # noqa: E731
+    st = _Stages(log)
+    t_all, c_all, load_start = time.perf_counter(), _cpu_seconds(), os.getloadavg()
+    with LoadMonitor() as monitor:
+        st.start("render")
+        roots, renders, nominal = _renders(cfg, out, progress)
+        st.stop()
 
-    def stage(name: str) -> Callable[[], None]:
-        t0, c0 = time.perf_counter(), _cpu_seconds()
-        log(f"[study] {name} ...")
-
-        def done() -> None:
-            timings[name] = round(time.perf_counter() - t0, 1)
-            cpu[name] = round(_cpu_seconds() - c0, 1)
-
-        return done
-
-    monitor = LoadMonitor()
-    monitor.__enter__()
-    try:
-        # ---- renders ---------------------------------------------------------------------
-        done = stage("render")
-        renders: list[dict[str, Any]] = []
-        render_roots: dict[str, Path] = {}
-
-        def render(name: str, num: int, seed: int, overrides: dict[str, Any]) -> Path:
-            key = json.dumps([seed, overrides], sort_keys=True)
-            if key not in render_roots:
-                rec = generate(cfg, out / "renders" / name, num, seed, overrides, progress)
-                renders.append({"name": name, **rec})
-                render_roots[key] = Path(rec["dataset"])
-            return render_roots[key]
-
-        source = render("source", cfg.num_source, cfg.source_seed, {})
-        tnominal = render("target_nominal", cfg.num_target, cfg.target_seed, {})
-        nominal = read_nominal(tnominal, near_z_m=_near_z(tnominal))
-        render_points: dict[tuple[str, float], Path] = {}
-        for name, strengths in cfg.factors.items():
-            f = FACTORS.get_method(name, key="study.factors")
-            if f.needs_render:
-                for s in strengths:
-                    over = f.settings(s, nominal)
-                    render_points[(name, s)] = render(f"target_{name}_{s:g}", cfg.num_target, cfg.target_seed, over) if over else tnominal
-        target_render_over = merge_settings((n, FACTORS.get_method(n).settings(s, nominal))
-                                            for n, s in cfg.target_factors.items() if FACTORS.get_method(n).needs_render)
-        ttarget = render("target_render", cfg.num_target, cfg.target_seed, target_render_over) if target_render_over else tnominal
-        done()
-
-        # ---- sweeps ----------------------------------------------------------------------
-        done = stage("sweeps")
-        target_settings = merge_settings([*((n, FACTORS.get_method(n).settings(s, nominal)) for n, s in cfg.target_factors.items()
-                                            if not FACTORS.get_method(n).needs_render), ("target_extra", cfg.target_extra)])
-        jobs = [(str(source), str(out / "domains" / "textured"), dict(cfg.textured)),
-                (str(ttarget), str(out / "domains" / "target"), target_settings)]
-        points: list[dict[str, Any]] = []
-        for name, strengths in cfg.factors.items():
-            f = FACTORS.get_method(name)
-            for k, s in enumerate(strengths):
-                p = {"factor": name, "strength": s, "index": k}
-                if f.needs_render:
-                    p |= {"dataset": str(render_points[(name, s)]), "how": "render" if render_points[(name, s)] != tnominal else "nominal",
-                          "settings": f.settings(s, nominal)}
-                else:
-                    st = f.settings(s, nominal)
-                    p |= {"settings": st, "how": "sweep" if st else "nominal"}
-                    if st:
-                        p["dataset"] = str(out / "ablation" / name / f"s{k}" / "v000")
-                        jobs.append((str(tnominal), str(out / "ablation" / name / f"s{k}"), st))
-                    else:
-                        p["dataset"] = str(tnominal)
-                points.append(p)
-        sweeps = _map(_sweep_job, jobs, cfg.workers)
-        domains = {"speckle": source, "textured": Path(sweeps[0]["dataset"]), "target": Path(sweeps[1]["dataset"])}
-        for p in points:
-            f = FACTORS.get_method(p["factor"])
-            if f.measure is not None:
-                p["measured"] = f.measure(Path(p["dataset"]))
-        target_measured = {f"{FACTORS[n].measure_unit} ({n})": FACTORS[n].measure(domains["target"])
+        st.start("sweeps")
+        points, abl_sweeps = _ablation_plan(cfg, roots, nominal)
+        target_sweep = merge_settings([*((n, FACTORS[n].settings(s, nominal)) for n, s in cfg.target_factors.items()
+                                         if not FACTORS[n].needs_render), ("target_extra", dict(cfg.target_extra))])
+        jobs = {"textured": (roots["sceneflow"], out / "domains" / "textured", dict(cfg.sceneflow_develop)),
+                "target": (roots["target_render"], out / "domains" / "target", target_sweep),
+                **{f"ablation/{p}": (roots[src], out / "ablation" / p, st_) for p, (src, st_) in abl_sweeps.items()}}
+        done = _map(sweep_job, [(str(a), str(b), c) for a, b, c in jobs.values()], cfg.workers)
+        swept = {name: Path(r["root"]) for name, r in zip(jobs, done)}
+        sweeps = {name: {"source": rel(jobs[name][0]), "dataset": rel(swept[name]), "settings": r["settings"],
+                         "num_samples": r["num_samples"], "seconds": r["seconds"]} for name, r in zip(jobs, done)}
+        domains = {"speckle": roots["source"], "textured": swept["textured"], "target_scenes": roots["target_scenes"],
+                   "target": swept["target"]}
+        for name, pts in points.items():
+            f = FACTORS[name]
+            for p in pts:
+                if f.measure is not None:
+                    p["measured"] = f.measure(swept[f"ablation/{p['point']}"], nominal)
+        target_measured = {f"{FACTORS[n].measure_unit} ({n})": FACTORS[n].measure(domains["target"], nominal)
                            for n in cfg.target_factors if FACTORS[n].measure is not None}
-        done()
+        st.stop()
 
-        # ---- training --------------------------------------------------------------------
-        done = stage("training")
+        st.start("noise_budget")
+        def cfg_of(name: str) -> Any:
+            return load_render_config(cfg, renders[name]["seed"], renders[name]["overrides"])
+
+        budgets = {
+            "speckle": budget(cfg_of("source"), {"source": {}}, cfg.noise_scenes),
+            "textured": budget(cfg_of("sceneflow"), {"textured": dict(cfg.sceneflow_develop)}, cfg.noise_scenes),
+            "target": budget(cfg_of("target_render"), {"target": target_sweep}, cfg.noise_scenes),
+            "ablation": budget(cfg_of("ablation"), {p: s for p, (src, s) in abl_sweeps.items() if src == "ablation"},
+                               cfg.noise_scenes),
+        }
+        st.stop()
+
+        st.start("training")
+        env = torch_settings(cfg.torch_threads, cfg.deterministic)
         device = "cuda" if torch.cuda.is_available() else "cpu"
-        train_jobs, job_keys = [], []
-        for name in cfg.runs:
-            dom, inp, _ = TRAIN_RUNS[name]
-            for seed in cfg.seeds:
-                tc = TrainConfig(dataset=(str(domains[dom]),), input=inp, masks=cfg.masks, steps=cfg.plateau.max_steps,
-                                 val_every=cfg.plateau.val_every_steps, ckpt_every=cfg.plateau.val_every_steps,
-                                 seed=seed, **cfg.train)
-                train_jobs.append((tc.to_dict(), str(out / "runs" / name / f"seed{seed}"), asdict(cfg.plateau), device))
-                job_keys.append((name, seed))
-        train_workers = 1 if device == "cuda" else cfg.workers
-        records = _map(_train_job, train_jobs, train_workers)
-        training: dict[str, dict[str, Any]] = {}
-        for (name, seed), rec in zip(job_keys, records):
-            training.setdefault(name, {})[str(seed)] = rec
-        model_path = {(n, s): str(out / "runs" / n / f"seed{s}" / RUN_MODEL) for n, s in job_keys}
-        done()
+        replicates, train_jobs, job_keys = {}, [], []
+        for dom in sorted({TRAIN_RUNS[r][0] for r in cfg.runs}):
+            for k, seed in enumerate(cfg.seeds):
+                replicates[f"{dom}/r{k}"] = replicate_root(domains[dom], out / "replicates" / dom / f"r{k}", seed,
+                                                           cfg.train_fraction)
+        for run in cfg.runs:
+            dom, inp, _ = TRAIN_RUNS[run]
+            for k, seed in enumerate(cfg.seeds):
+                tc = TrainConfig(dataset=(str(out / "replicates" / dom / f"r{k}"),), input=inp, masks=cfg.masks,
+                                 steps=cfg.steps, val_every=0, ckpt_every=cfg.steps, seed=seed, **cfg.train)
+                train_jobs.append({"config": tc.to_dict(), "out": str(out / "runs" / run / f"r{k}"), "device": device,
+                                   "threads": cfg.torch_threads, "deterministic": cfg.deterministic})
+                job_keys.append(f"{run}/r{k}")
+        records = _map(train_job, train_jobs, 1 if device == "cuda" else cfg.workers)
+        training = dict(zip(job_keys, records))
+        st.stop()
 
-        # ---- scoring ---------------------------------------------------------------------
-        done = stage("scoring")
-        tasks: list[tuple[str, str | None, str, str, str, str]] = []
-        index: dict[tuple, int] = {}
+        st.start("scoring")
+        score_jobs, score_keys = [], []
 
-        def task(key: tuple, method: str, mpath: str | None, inp: str, root: Path, split: str) -> None:
-            if key not in index:
-                index[key] = len(tasks)
-                tasks.append((method, mpath, inp, str(root), split, cfg.masks))
+        def add(model_key: str, model: str | None, tasks: list) -> None:
+            score_jobs.append({"model": model, "tasks": [(k, str(r), s, i) for k, r, s, i in tasks], "masks": cfg.masks,
+                               "threads": cfg.torch_threads, "deterministic": cfg.deterministic})
+            score_keys.append(model_key)
 
-        for name in cfg.runs:
-            dom, inp, _ = TRAIN_RUNS[name]
-            for seed in cfg.seeds:
-                task(("src", name, seed), "net", model_path[(name, seed)], inp, domains[dom], "test")
-                if name in TABLE_RUNS:
-                    for ti in INPUTS:
-                        task(("tgt", name, seed, ti), "net", model_path[(name, seed)], ti, domains["target"], "all")
-        for dom in ("speckle", "textured"):
-            for ti in INPUTS:
-                task(("sgbm_src", dom, ti), "sgbm", None, ti, domains[dom], "test")
-        for ti in INPUTS:
-            task(("sgbm_tgt", ti), "sgbm", None, ti, domains["target"], "all")
-        for p in points:
-            root = Path(p["dataset"])
-            for label, (name, ti) in ABLATION_NETS.items():
-                for seed in cfg.seeds:
-                    task(("abl", str(root), name, seed, ti), "net", model_path[(name, seed)], ti, root, "all")
-            for ti in INPUTS:
-                task(("abl_sgbm", str(root), ti), "sgbm", None, ti, root, "all")
-        scores = _map(_score_job, tasks, 1 if device == "cuda" else cfg.workers)
-        metrics = [{k: v for k, v in s.items() if k != "seconds"} for s in scores]
-        S = lambda key: metrics[index[key]]  # noqa: E731
-        done()
+        abl_roots = {p: swept[f"ablation/{p}"] for p in abl_sweeps}
+        for key in job_keys:
+            run = key.split("/")[0]
+            dom, inp, _ = TRAIN_RUNS[run]
+            tasks = [("in_domain", domains[dom], "test", inp)]
+            if run in TABLE_RUNS:
+                tasks += [(f"{d}/{i}", domains[d], "all", i) for d in ("target", "target_scenes") for i in INPUTS]
+            for lab, (arun, ainp) in ABLATION_NETS.items():
+                if arun == run:
+                    tasks += [(f"ablation/{p}/{ainp}", r, "all", ainp) for p, r in abl_roots.items()]
+            add(key, str(out / "runs" / run / key.split("/")[1] / "model_final.pth"), tasks)
+        sg = [(f"{d}/{i}", domains[d], "test", i) for d in ("speckle", "textured") for i in INPUTS]
+        sg += [(f"{d}/{i}", domains[d], "all", i) for d in ("target", "target_scenes") for i in INPUTS]
+        sg += [(f"ablation/{p}/{i}", r, "all", i) for p, r in abl_roots.items() for i in INPUTS]
+        add("sgbm", None, sg)
+        scored = _map(score_job, score_jobs, 1 if device == "cuda" else cfg.workers)
+        scores = {k: s["scores"] for k, s in zip(score_keys, scored)}
+        samples = {ev: names for s in scored for ev, names in s["samples"].items()}
+        st.stop()
 
-        # ---- tables ----------------------------------------------------------------------
-        done = stage("report")
-        source_rows = {}
-        for name in cfg.runs:
-            dom, inp, label = TRAIN_RUNS[name]
-            per = [S(("src", name, s)) for s in cfg.seeds]
-            sg = S(("sgbm_src", dom, inp))
-            epe = _ci_of(per, "epe")
-            source_rows[name] = {"domain": dom, "input": inp, "label": label, "epe": epe.as_dict(),
-                                 "d1": _ci_of(per, "d1").as_dict(), "sgbm_epe": sg["epe"], "sgbm_d1": sg["d1"],
-                                 "beats_sgbm": bool(epe.hi < sg["epe"]), "per_seed": per}
-        rows = []
-        cis: dict[tuple[str, str], MeanCI] = {}
-        for name in TABLE_RUNS:
-            for ti in INPUTS:
-                per = [S(("tgt", name, s, ti)) for s in cfg.seeds]
-                cis[(name, ti)] = _ci_of(per, "epe")
-                rows.append({"method": cfg.train.get("model", "small"), "run": name, "train_label": TRAIN_RUNS[name][2],
-                             "eval_input": ti, "epe": cis[(name, ti)].as_dict(), "d1": _ci_of(per, "d1").as_dict(),
-                             "bad1": _ci_of(per, "bad1").as_dict(), "per_seed": per})
-        for ti in INPUTS:
-            m = S(("sgbm_tgt", ti))
-            rows.append({"method": "sgbm", "run": "sgbm", "train_label": f"(no training, {ti.upper()} input)",
-                         "eval_input": ti, "epe": MeanCI.exact(m["epe"]).as_dict(), "d1": MeanCI.exact(m["d1"]).as_dict(),
-                         "bad1": MeanCI.exact(m["bad1"]).as_dict(), "per_seed": [m]})
-        orderings = [evaluate_claim(c, cis) for c in CLAIMS]
-        degradation = {}
-        for name in TABLE_RUNS:
-            own = TRAIN_RUNS[name][1]
-            ratios = [S(("tgt", name, s, own))["epe"] / S(("src", name, s))["epe"] for s in cfg.seeds]
-            degradation[name] = {"input": own, "ratio": mean_ci(ratios).as_dict()}
-        for ti in INPUTS:
-            degradation[f"sgbm_{ti}"] = {"input": ti, "ratio": MeanCI.exact(
-                S(("sgbm_tgt", ti))["epe"] / S(("sgbm_src", "speckle", ti))["epe"]).as_dict()}
-        ablation = _ablation_results(cfg, points, S)
-        timings["total"] = round(time.perf_counter() - t_all, 1)
-        cpu["total"] = round(_cpu_seconds() - c_all, 1)
-    finally:
-        monitor.__exit__(None, None, None)
+        st.start("report")
+        datasets = {name: {"path": rel(root), "digest": dataset_digest(root)}
+                    for name, root in {**domains, **{f"ablation/{p}": r for p, r in abl_roots.items()}}.items()}
+        result: dict[str, Any] = plain({
+            "config": asdict(cfg), "nominal_camera": asdict(nominal), "environment": {
+                **env, "device": device, "python": platform.python_version(), "numpy": np.__version__,
+                "cpu_count": os.cpu_count(), "workers": cfg.workers},
+            "renders": {k: v for k, v in renders.items()}, "sweeps": sweeps, "datasets": datasets,
+            "target_settings": {"render": renders["target_render"]["overrides"], "sweep": target_sweep},
+            "target_measured": target_measured, "noise_budget": budgets, "replicates": replicates,
+            "training": training, "ablation_points": {n: [{k: v for k, v in p.items()} for p in pts]
+                                                      for n, pts in points.items()},
+            "samples": samples, "scores": scores})
+        result["analysis"] = plain(analyse(result))
+        st.stop()
+    st.wall["total"] = round(time.perf_counter() - t_all, 1)
+    st.cpu["total"] = round(_cpu_seconds() - c_all, 1)
+    samples_l = monitor.samples or [float("nan")]
     load = {"cores": os.cpu_count(), "loadavg_at_start": list(load_start), "loadavg_at_end": list(os.getloadavg()),
-            "loadavg_1min_mean": float(np.mean(monitor.samples)) if monitor.samples else float("nan"),
-            "loadavg_1min_max": float(np.max(monitor.samples)) if monitor.samples else float("nan"),
-            "study_cpu_seconds": cpu["total"],
-            "study_cores_used_mean": cpu["total"] / max(timings["total"], 1e-9)}
+            "loadavg_1min_mean": float(np.mean(samples_l)), "loadavg_1min_max": float(np.max(samples_l)),
+            "study_cpu_seconds": st.cpu["total"], "study_cores_used_mean": st.cpu["total"] / max(st.wall["total"], 1e-9)}
     load["other_load_estimate"] = max(0.0, load["loadavg_1min_mean"] - load["study_cores_used_mean"])
-    result = {
-        "config": _plain(asdict(cfg)),
-        "nominal_camera": _plain(asdict(nominal)),
-        "domains": {k: str(v) for k, v in domains.items()},
-        "target_settings": {"render": target_render_over, "sweep": target_settings},
-        "target_measured": target_measured,
-        "num_target_samples": len(all_folders(domains["target"])),
-        "renders": renders,
-        "sweeps": sweeps,
-        "training": training,
-        "source": source_rows,
-        "rows": rows,
-        "orderings": orderings,
-        "degradation": degradation,
-        "ablation": ablation,
-        "timings_s": timings,
-        "cpu_s": cpu,
-        "load": load,
-        "device": device,
-        "host": {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__},
-        "score_seconds": float(sum(s["seconds"] for s in scores)),
-        "score_images": int(sum(s["n_images"] for s in scores)),
-    }
-    result["full_mode_estimate"] = full_mode_estimate(result, STUDY_MODES["full"])
-    (out / "study.json").write_text(json.dumps(result, indent=2, default=str) + "\n", encoding="utf-8")
-    (out / "table.txt").write_text(format_table(result) + "\n", encoding="utf-8")
-    write_report(result, out)
+    result["timings"] = {"wall_s": st.wall, "cpu_s": st.cpu}
+    result["load"] = load
+    write_outputs(result, out)
     return result
 
 
 def rewrite_report(out_dir: str | Path) -> dict[str, Any]:
-    """Re-derive the verdicts and orderings of a finished study from the per-seed statistics in
-    ``out_dir/study.json`` (pure functions of them: nothing is rendered, trained or scored again;
-    the recorded timings stay those of the run) and rewrite ``study.json``, ``table.txt`` and
-    ``study.md`` with its plots. For a study whose decision rules changed after it ran."""
-    from synth.errors import InputFileError
+    """Re-derive every figure of a finished study from the per-image scores in its study.json
+    (nothing is rendered, trained or scored again) and rewrite study.json, table.txt, study.md."""
+    from synth.errors import ConfigError, InputFileError
+    from synth.studies.domain_gap.analysis import analyse
+    from synth.studies.domain_gap.report import write_outputs
 
     out = Path(out_dir).resolve()
     path = out / "study.json"
@@ -303,44 +297,17 @@ def rewrite_report(out_dir: str | Path) -> dict[str, Any]:
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputFileError(f"{path}: not a study result ({e})") from None
     try:
-        for a in result["ablation"].values():
-            a["verdict"] = factor_verdict(a["points"])
-        cis = {(r["run"], r["eval_input"]): MeanCI.from_dict(r["epe"]) for r in result["rows"] if r["run"] != "sgbm"}
-        result["orderings"] = [evaluate_claim(c, cis) for c in CLAIMS]
-    except (KeyError, TypeError) as e:
+        result["analysis"] = plain(analyse(result))
+    except (KeyError, TypeError, IndexError) as e:
         raise InputFileError(f"{path}: not a complete study result (missing {e})") from None
-    path.write_text(json.dumps(result, indent=2, default=str) + "\n", encoding="utf-8")
-    (out / "table.txt").write_text(format_table(result) + "\n", encoding="utf-8")
-    write_report(result, out)
+    write_outputs(result, out)
     return result
 
 
-def _plain(x: Any) -> Any:
+def strip_timing(x: Any) -> Any:
+    """``x`` without the :data:`TIMING_KEYS` (for comparing two runs)."""
     if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return {k: strip_timing(v) for k, v in x.items() if k not in TIMING_KEYS}
+    if isinstance(x, list):
+        return [strip_timing(v) for v in x]
     return x
-
-
-def _ablation_results(cfg: StudyConfig, points: list[dict[str, Any]], S: Callable[[tuple], dict[str, float]]) -> dict[str, Any]:
-    """Per factor: EPE of each ablation network (mean ± CI over seeds) and SGBM per strength,
-    the paired change against the zero strength, and the verdict (:func:`factor_verdict`)."""
-    out: dict[str, Any] = {}
-    for name, strengths in cfg.factors.items():
-        f = FACTORS.get_method(name)
-        pts = [p for p in points if p["factor"] == name]
-        zero_root = pts[0]["dataset"]
-        for p in pts:
-            root = p["dataset"]
-            for label, (run, ti) in ABLATION_NETS.items():
-                per = [S(("abl", root, run, s, ti))["epe"] for s in cfg.seeds]
-                zero = [S(("abl", zero_root, run, s, ti))["epe"] for s in cfg.seeds]
-                p[label] = {"epe": mean_ci(per).as_dict(),
-                            "d1": mean_ci(S(("abl", root, run, s, ti))["d1"] for s in cfg.seeds).as_dict(),
-                            "delta": mean_ci(a - b for a, b in zip(per, zero)).as_dict()}
-            for ti in INPUTS:
-                p[f"SGBM {ti.upper()}"] = S(("abl_sgbm", root, ti))["epe"]
-        out[name] = {"label": f.label, "unit": f.unit, "doc": f.doc, "measure_unit": f.measure_unit,
-                     "points": pts, "verdict": factor_verdict(pts)}
-    return out
