@@ -254,7 +254,8 @@ def tiny(workers: int) -> StudyConfig:
         num_target=2, seeds=(0, 1), steps=2, train_fraction=0.67,
         factors={"ambient": (0.0, 0.1, 0.5), "projector_gamma": (1.0, 2.2), "rectification": (0.0, 2.0)},
         positive_control=("rectification", 2.0), tests=StatsSettings(draws=200), noise_scenes=1, workers=workers,
-        train={"crop_hw": (32, 64), "batch": 1, "lr": 1e-3, "model_kwargs": {"refine": "warp"}})
+        train={"crop_hw": (32, 64), "batch": 1, "lr": 1e-3, "loss": "l1",
+               "model_kwargs": {"refine": "warp", "full_res_regression": True}})
 
 
 @pytest.fixture(scope="module")

@@ -191,6 +191,31 @@ class WarpRefinement(nn.Module):
         return self.out(a)
 
 
+class LocalCostRefinement(nn.Module):
+    """Sub-pixel residual from a local cost volume at full resolution (the matching-cost
+    refinement of HITNet / StereoNet's spirit): features of both images (three 3x3 convs, ``k``
+    channels), the right features warped by the current disparity plus each offset δ in
+    -radius..radius px, their correlations with the left features (2 radius + 1 channels), with the
+    left image and the disparity -> a small conv -> scores over δ -> soft-argmin: the correction
+    in px, a sub-pixel value from the costs around the estimate as a block matcher's parabola fit."""
+
+    def __init__(self, k: int = 16, radius: int = 2) -> None:
+        super().__init__()
+        self.radius = int(radius)
+        n = 2 * self.radius + 1
+        self.feat = nn.Sequential(_conv(3, k), _conv(k, k), nn.Conv2d(k, k, 3, 1, 1))
+        self.agg = nn.Sequential(_conv(n + 4, 32), _conv(32, 32), nn.Conv2d(32, n, 3, 1, 1))
+        self.register_buffer("offsets", torch.arange(-self.radius, self.radius + 1, dtype=torch.float32).view(1, -1, 1, 1),
+                             persistent=False)
+
+    def forward(self, disp: torch.Tensor, x1: torch.Tensor, x2: torch.Tensor, max_disp: float) -> torch.Tensor:
+        f1, f2 = self.feat(x1), self.feat(x2)
+        corr = [(f1 * warp_right_to_left(f2, disp + float(d))).mean(1, keepdim=True)
+                for d in range(-self.radius, self.radius + 1)]
+        scores = self.agg(torch.cat([*corr, x1, disp / max_disp], 1))
+        return (F.softmax(scores, dim=1) * self.offsets).sum(1, keepdim=True)
+
+
 #: Cost aggregation of :class:`SmallStereoNet`: name -> class(groups, levels, feat_channels, k).
 AGGREGATIONS: Registry[type[nn.Module]] = Registry("cost aggregation")
 AGGREGATIONS.add("2d", Aggregation2d)
@@ -215,7 +240,8 @@ class SmallStereoNet(nn.Module):
     refine
         ``True`` (or ``"image"``): the image-guided 2-D residual refinement at full resolution;
         ``"warp"``: :class:`WarpRefinement` (left image, warped right image and their
-        difference); ``False``: none.
+        difference); ``"local"``: :class:`LocalCostRefinement` (a local cost volume at full
+        resolution around the estimate); ``False``: none.
     refine_channels
         Width of the ``"warp"`` refinement.
     full_res_regression
@@ -237,8 +263,8 @@ class SmallStereoNet(nn.Module):
         agg = AGGREGATIONS.get_method(aggregation, key="model_kwargs.aggregation")
         k = agg_channels if agg_channels is not None else (32 if aggregation == "2d" else 8)
         self.aggregation = agg(groups, self.levels, channels, k)
-        if refine not in (True, False, "image", "warp"):
-            raise ValueError(f"refine must be true, false, 'image' or 'warp', got {refine!r}")
+        if refine not in (True, False, "image", "warp", "local"):
+            raise ValueError(f"refine must be true, false, 'image', 'warp' or 'local', got {refine!r}")
         self.refine_kind = "image" if refine is True else refine
         self.full_res_regression = bool(full_res_regression)
         if self.full_res_regression:
@@ -257,6 +283,8 @@ class SmallStereoNet(nn.Module):
             self.refine = nn.Sequential(_conv(4, 16), _conv(16, 16), nn.Conv2d(16, 1, 3, 1, 1))
         elif self.refine_kind == "warp":
             self.refine = WarpRefinement(refine_channels)
+        elif self.refine_kind == "local":
+            self.refine = LocalCostRefinement(refine_channels)
 
     def forward(self, img1: torch.Tensor, img2: torch.Tensor) -> torch.Tensor:
         h, w = img1.shape[-2:]
@@ -277,7 +305,7 @@ class SmallStereoNet(nn.Module):
             disp = F.interpolate(d4 * self.stride, size=x1.shape[-2:], mode="bilinear", align_corners=False)
         if self.refine_kind == "image":
             disp = disp + self.refine(torch.cat([disp / self.max_disp, x1], 1))
-        elif self.refine_kind == "warp":
+        elif self.refine_kind in ("warp", "local"):
             disp = disp + self.refine(disp, x1, x2, float(self.max_disp))
         return disp[..., :h, :w]
 

@@ -132,7 +132,8 @@ class StudyConfig:
     train_fraction: float = 0.8
     steps: int = 1500
     train: dict[str, Any] = field(default_factory=lambda: {
-        "crop_hw": (64, 128), "batch": 4, "lr": 1e-3, "model_kwargs": {"refine": "warp"}})
+        "crop_hw": (64, 128), "batch": 4, "lr": 1e-3, "loss": "l1",
+        "model_kwargs": {"full_res_regression": True, "refine": True}})
     runs: tuple[str, ...] = tuple(TRAIN_RUNS)
     masks: str = "nocc+lit"
     workers: int = 2
@@ -203,7 +204,8 @@ STUDY_MODES: dict[str, StudyConfig] = {
         factors={**_quick_factors(), "defocus": (0.0, 1.0, 2.0, 3.6), "chromatic_aberration": (0.0, 0.6, 1.2, 2.4),
                  "rectification": (0.0, 0.6, 1.2, 6.0)},
         positive_control=("rectification", 6.0),
-        train={"crop_hw": (128, 256), "batch": 8, "lr": 1e-3, "model_kwargs": {"refine": "warp"}}, workers=4),
+        train={"crop_hw": (128, 256), "batch": 8, "lr": 1e-3, "loss": "l1",
+               "model_kwargs": {"full_res_regression": True, "refine": "warp"}}, workers=4),
     "full": StudyConfig(
         generate_config="study_full.yaml", num_source=2000, num_sceneflow=2000, num_target=200, seeds=tuple(range(8)),
         # strengths in px scale with the 6x larger image (960x600 instead of 160x100)
@@ -212,8 +214,9 @@ STUDY_MODES: dict[str, StudyConfig] = {
         factors={**_quick_factors(), "defocus": (0.0, 3.0, 6.0, 11.0), "chromatic_aberration": (0.0, 1.8, 3.6, 7.2),
                  "rectification": (0.0, 1.8, 3.6, 18.0), "noise": (1.0, 2.0, 4.0)},
         positive_control=("rectification", 18.0), steps=60000,
-        train={"crop_hw": (256, 512), "batch": 8, "lr": 2e-4,
-               "model_kwargs": {"channels": 64, "agg_channels": 64, "refine": "warp", "refine_channels": 32}}),
+        train={"crop_hw": (256, 512), "batch": 8, "lr": 2e-4, "loss": "l1",
+               "model_kwargs": {"channels": 64, "agg_channels": 64, "full_res_regression": True, "refine": "warp",
+                                "refine_channels": 32}}),
 }
 
 

@@ -25,7 +25,7 @@ VERDICT_TEXT = {
 
 
 def write_outputs(result: dict[str, Any], out: Path) -> None:
-    (out / "study.json").write_text(json.dumps(result, indent=1, sort_keys=False) + "\n", encoding="utf-8")
+    (out / "study.json").write_text(json.dumps(result, separators=(",", ":")) + "\n", encoding="utf-8")
     (out / "table.txt").write_text(format_table(result) + "\n", encoding="utf-8")
     write_report(result, out)
 
