@@ -22,7 +22,14 @@ from synth.train.loop import (
     read_log,
     train,
 )
-from synth.train.models import MODELS, SmallStereoNet, groupwise_correlation_volume, soft_argmin, warp_right_to_left
+from synth.train.models import (
+    MODELS,
+    SmallStereoNet,
+    groupwise_correlation_volume,
+    soft_argmin,
+    upsample_aligned,
+    warp_right_to_left,
+)
 
 pytestmark = pytest.mark.render
 
@@ -65,6 +72,16 @@ def test_warp_reproduces_a_shifted_image():
     assert torch.allclose(warped[..., 5:], left[..., 5:], atol=1e-5)  # float32 grid coordinates: ~1e-6
     half = warp_right_to_left(right, torch.full((1, 1, 6, 40), 4.5))  # bilinear between x - 4 and x - 5
     assert torch.allclose(half[..., 6:-1], 0.5 * (right[..., 2:-5] + right[..., 1:-6]), atol=1e-5)
+
+
+def test_aligned_upsampling_puts_each_sample_at_its_pixel():
+    # a ramp sampled at pixels 0, 4, 8, ... comes back as the same ramp at every pixel
+    t = (4.0 * torch.arange(8, dtype=torch.float32)).view(1, 1, 1, 8).expand(1, 1, 3, 8).contiguous()
+    up = upsample_aligned(t, (12, 32), 4)
+    assert torch.allclose(up[0, 0, :, :29], torch.arange(29, dtype=torch.float32).expand(12, 29), atol=1e-4)
+    # F.interpolate(align_corners=False) is 1.5 px off on the same ramp (why it is not used)
+    shifted = torch.nn.functional.interpolate(t, size=(12, 32), mode="bilinear", align_corners=False)
+    assert shifted[0, 0, 0, 10].item() == pytest.approx(8.5)
 
 
 def test_full_resolution_regression_is_not_quantised():

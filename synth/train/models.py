@@ -31,7 +31,8 @@ The small network (``"small"``, :class:`SmallStereoNet`), about 0.2 M parameters
    conv layers (8 channels, one residual);
 4. soft-argmin over the D/4 levels, times 4, and bilinear upsampling to full resolution; with
    ``full_res_regression`` the scores are first interpolated to 1-px disparity levels (linearly
-   along the disparity, bilinearly in the image) and the soft-argmin runs at full resolution, as
+   along the disparity, bilinearly in the image, each 1/4-resolution sample at the pixel its
+   convolutions centre it on: :func:`upsample_aligned`) and the soft-argmin runs at full resolution, as
    GwcNet / PSMNet regress from their upsampled volume: a peaked distribution over 4-px levels
    then no longer quantises the disparity to multiples of 4 px;
 5. a 2-D refinement of the upsampled disparity guided by the left image (a residual); with
@@ -171,6 +172,20 @@ def warp_right_to_left(img_r: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     return F.grid_sample(img_r, grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
+def upsample_aligned(t: torch.Tensor, size: tuple[int, int], stride: int) -> torch.Tensor:
+    """Bilinear upsampling of a stride-``stride`` map whose sample i sits at full-resolution pixel
+    ``stride * i`` (what stride-2, 3x3, padding-1 convolutions give): pixel x takes the value at
+    x / stride. ``F.interpolate(align_corners=False)`` would read it at x / stride - (stride - 1) /
+    (2 stride), a shift of 1.5 px at stride 4, which puts every disparity gradient 1.5 px off."""
+    b, _, h, w = t.shape
+    hh, ww = size
+    ys = torch.arange(hh, dtype=t.dtype, device=t.device) / stride
+    xs = torch.arange(ww, dtype=t.dtype, device=t.device) / stride
+    gy, gx = torch.meshgrid(2.0 * ys / max(h - 1, 1) - 1.0, 2.0 * xs / max(w - 1, 1) - 1.0, indexing="ij")
+    grid = torch.stack([gx, gy], dim=-1)[None].expand(b, hh, ww, 2)
+    return F.grid_sample(t, grid, mode="bilinear", padding_mode="border", align_corners=True)
+
+
 class WarpRefinement(nn.Module):
     """Residual disparity refinement from [disparity / max_disp, left, warped right, left - warped
     right] (10 channels at full resolution): a 3x3 conv, dilated residual blocks (dilation 1, 2,
@@ -299,7 +314,7 @@ class SmallStereoNet(nn.Module):
         scores = self.aggregation(vol, f1)  # [B, D/4, h/4, w/4]
         if self.full_res_regression:
             fine = torch.einsum("kl,blhw->bkhw", self.level_weights, scores)
-            disp = soft_argmin(F.interpolate(fine, size=x1.shape[-2:], mode="bilinear", align_corners=False))
+            disp = soft_argmin(upsample_aligned(fine, tuple(x1.shape[-2:]), self.stride))
         else:
             d4 = soft_argmin(scores)
             disp = F.interpolate(d4 * self.stride, size=x1.shape[-2:], mode="bilinear", align_corners=False)

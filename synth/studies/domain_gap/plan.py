@@ -113,7 +113,7 @@ class StudyConfig:
         "scene.layout": "table", "scene.z_range_m": [0.6, 1.3], "scene.wall_z_m": [1.35, 1.6],
         "scene.min_objects": 6, "scene.max_objects": 12, "scene.p_texture": 1.0,
         "scene.texture_period_m": [0.01, 0.06], "scene.p_conductor": 0.05,
-        "render.projector_spp": 4, "render.ambient_spp": 128})
+        "render.projector_spp": 4, "render.ambient_spp": 144})
     sceneflow_develop: dict[str, Any] = field(default_factory=lambda: {"projector.gain": 0.0})
     target_scene: dict[str, Any] = field(default_factory=lambda: {
         "scene.ambient_ratio_range": [0.2, 1.0], "scene.ambient_illuminants": ["A", "FL2", "FL11", "LED-RGB1"],
