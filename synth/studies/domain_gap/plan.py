@@ -130,7 +130,7 @@ class StudyConfig:
     positive_control: tuple[str, float] = ("rectification", 3.0)
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     train_fraction: float = 0.8
-    steps: int = 1500
+    steps: int = 600
     train: dict[str, Any] = field(default_factory=lambda: {
         "crop_hw": (64, 128), "batch": 4, "lr": 1e-3, "loss": "l1",
         "model_kwargs": {"full_res_regression": True, "refine": True}})
