@@ -104,23 +104,23 @@ class StudyConfig:
     generate_config: str = "study_quick.yaml"
     generate_overrides: tuple[str, ...] = ()
     num_source: int = 60
-    num_sceneflow: int = 60
-    num_target: int = 24
+    num_sceneflow: int = 48
+    num_target: int = 20
     source_seed: int = 100
     sceneflow_seed: int = 300
     target_seed: int = 200
     sceneflow_scene: dict[str, Any] = field(default_factory=lambda: {
         "scene.layout": "table", "scene.z_range_m": [0.6, 1.3], "scene.wall_z_m": [1.35, 1.6],
-        "scene.min_objects": 6, "scene.max_objects": 12, "scene.p_texture": 1.0,
+        "scene.min_objects": 5, "scene.max_objects": 10, "scene.p_texture": 1.0,
         "scene.texture_period_m": [0.01, 0.06], "scene.p_conductor": 0.05,
-        "render.projector_spp": 4, "render.ambient_spp": 144})
+        "render.projector_spp": 4, "render.ambient_spp": 64})
     sceneflow_develop: dict[str, Any] = field(default_factory=lambda: {"projector.gain": 0.0})
     target_scene: dict[str, Any] = field(default_factory=lambda: {
         "scene.ambient_ratio_range": [0.2, 1.0], "scene.ambient_illuminants": ["A", "FL2", "FL11", "LED-RGB1"],
         "scene.p_dark": 0.3, "scene.p_bright": 0.2, "scene.p_conductor": 0.3, "scene.p_texture": 0.5,
         "scene.texture_period_m": [0.005, 0.03], "scene.z_range_m": [0.45, 1.1], "scene.wall_z_m": [1.15, 1.4],
-        "render.ambient_spp": 256})
-    ablation_render: dict[str, Any] = field(default_factory=lambda: {"render.projector_spp": 36, "render.ambient_spp": 256})
+        "render.ambient_spp": 144})
+    ablation_render: dict[str, Any] = field(default_factory=lambda: {"render.projector_spp": 16, "render.ambient_spp": 144})
     target_factors: dict[str, float] = field(default_factory=lambda: {
         "projector_gamma": 2.2, "defocus": 1.0, "chromatic_aberration": 0.6, "dlp_imbalance": 2.0,
         "rectification": 0.6, "isp_rendering": 2.0, "crosstalk": 0.2, "white_balance": 1.0, "noise": 2.0})
