@@ -282,11 +282,12 @@ def test_renders_once_and_sweeps_the_rest(study):
     assert meta["cameras"][0]["ppn"]["encoding"] == "cos_sin_visibility" and "8-bit" in meta["cameras"][0]["ppn"]["input"]
     # the ablation's ambient points are absolute ratios of the one render
     pts = {p["strength"]: p for p in res["ablation_points"]["ambient"]}
-    assert res["sweeps"][f"ablation/{pts[0.1]['point']}"]["settings"]["ambient.level"] == pytest.approx(0.2)
+    level = res["nominal_camera"]["sensor"]["ambient_level"]  # the config's (1/144: a native pixel's light)
+    assert res["sweeps"][f"ablation/{pts[0.1]['point']}"]["settings"]["ambient.level"] == pytest.approx(0.2 * level)
     # replicates: own subsets of the training split
     reps = res["replicates"]
     assert reps["speckle/r0"]["train_indices"] != reps["speckle/r1"]["train_indices"]
-    assert all(len(r["train_indices"]) == 2 for r in reps.values())  # round(0.67 x 3)
+    assert all(len(r["train_indices"]) == round(0.67 * r["of"]) < r["of"] for r in reps.values())
 
 
 @pytest.mark.render

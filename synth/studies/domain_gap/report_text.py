@@ -27,7 +27,10 @@ def setup_section(result: dict[str, Any]) -> list[str]:
          "images with a 95 % crossed-bootstrap interval (replicates and scenes resampled), and every ordering a "
          "one-sided test; all of them are recomputed by `synth study --report-only` from the per-image scores in "
          "study.json.", "",
-         f"Wall time {t['total'] / 60:.1f} min on {ld['cores']} cores ({env['device']}): "
+         f"Wall time of this invocation {t['total'] / 60:.1f} min on {ld['cores']} cores ({env['device']}; "
+         f"{sum(r.get('rendered_now', 0) for r in result['renders'].values())} of "
+         f"{sum(r.get('num_samples', 0) for r in result['renders'].values() if 'same_as' not in r)} samples rendered in it: "
+         "a resumed run skips completed work): "
          + ", ".join(f"{k} {v:.0f} s" for k, v in t.items() if k != "total")
          + f". 1-minute load average during the run: mean {ld['loadavg_1min_mean']:.2f}, max {ld['loadavg_1min_max']:.2f} "
          f"(at the start {ld['loadavg_at_start'][0]:.2f}); the study itself used {ld['study_cores_used_mean']:.2f} cores "
