@@ -39,7 +39,9 @@ rig:
       model: gamma
       # exponent of model 'gamma' (or one per primary)
       gamma: 2.2
-      # spectra/ table (columns drive,r,g,b) of model 'lut'
+      # model 'lut': a spectra/ table (columns drive,r,g,b), or the rows [drive, r, g, b] inline
+      # (0..1, rising from [0, 0, 0, 0] to [1, 1, 1, 1]; linear interpolation between rows; what
+      # synth fit writes for a measured curve)
       lut: projector_response_dlp_approx
       # full white / full black per primary; black level = 1/contrast_ratio (inf-like large
       # values: no black level)
@@ -152,12 +154,6 @@ scene:
   # default keeps the ambient at roughly 3-30 % of the projector's irradiance on the back wall, as
   # in a dimmed lab; raise it to study ambient robustness
   ambient_radiance_range_w_m2_sr_nm: [2.0e-05, 0.0002]
-  # right camera at (baseline_m, 0, 0)
-  baseline_m: 0.165
-  # tan of horizontal half-FOV
-  tan_half_fov_x: 0.46875
-  # tan of vertical half-FOV
-  tan_half_fov_y: 0.29296875
   # objects stay inside (1 - margin) of the half-FOVs
   frustum_margin: 0.08
   # wall/floor size relative to what just fills the views
@@ -210,18 +206,6 @@ scene:
   ambient_reference_z_m: 1.0
   # ambient setup -> weight (keys of synth.scene.lights.AMBIENT_SETUPS)
   ambient_setups: {constant: 2.0, window: 1.0, area: 1.0, spot: 1.0}
-  # from the rig: P_k
-  projector_power_w: [0.35, 0.45, 0.3]
-  # from the rig: A_1m
-  projector_image_area_1m_m2: 0.390625
-  # from the rig
-  projector_centre_m: [0.0825, 0.0, 0.0]
-  # from the pattern: a_k
-  pattern_mean_drive: [0.5, 0.5, 0.5]
-  # from the rig: the QE table the ambient ratio is weighted by
-  camera_qe: camera_qe_imx249_approx
-  # from the rig: the primaries' SPD table
-  projector_spds: projector_led_approx
 render:
   # samples per pixel, projector pass (per render)
   projector_spp: 16
@@ -247,6 +231,10 @@ render:
   # light cancels exactly), and the direct light with the cheap direct integrator at
   # projector_spp; None: one path tracer at projector_spp for both
   projector_indirect_spp: null
+  # emitter and BSDF samples (each, MIS-combined) per camera sample of the ambient pass's direct
+  # light: more shadow rays per camera ray, where the ambient's Monte Carlo noise comes from (the
+  # visibility of the environment and the area lights)
+  ambient_light_samples: 1
   # path length in the ambient pass (2 = direct light only, the default: ambient interreflections
   # are a small, smooth term)
   ambient_max_depth: 2
@@ -315,6 +303,15 @@ camera:
     prnu_pct: 0.5
     # Dark-signal non-uniformity (offset), e- rms.
     dsnu_e: 1.0
+    # Row fixed-pattern noise: one offset per sensor row, e- rms (a CMOS sensor's row drivers;
+    # EMVA 1288 4.0 splits the DSNU into its row, column and pixel parts, and the spectrogram
+    # shows it at zero horizontal frequency). A fixed pattern of the serial, like DSNU; 0 = none
+    # (the default, so earlier datasets keep their bytes; Pregius-class sensors report a few
+    # tenths of an e-).
+    row_noise_e: 0.0
+    # Column fixed-pattern noise: one offset per sensor column, e- rms (column amplifier/ADC
+    # mismatch). A fixed pattern of the serial; 0 = none (the default).
+    column_noise_e: 0.0
     # System gain K, DN/e-.
     gain_dn_per_e: 0.12589506172839507
     # Black level (offset) added before quantisation, DN.
@@ -441,10 +438,15 @@ export:
   # split in proportion, exact where the reflectance is constant across each LED line, and the
   # split always sums to the pass: 5 channels instead of 9) or 'channels' (two RGB layers, exact)
   primary_split: shares
-  # how the linear passes are stored (synth.io.passes.PASS_ENCODINGS): 'half' (float16 with an
-  # exact power-of-two scale, 0.05 % precision, half the bytes) or 'float32'; the images are
-  # developed from the stored precision either way, so sweeps reproduce them bit for bit
-  pass_encoding: half
+  # how the linear passes are stored (synth.io.passes.PASS_ENCODINGS), always in the unit the
+  # files' headers name (1e16 photons s^-1 m^-2 sr^-1): 'half_noise_matched' (float16 rounded to
+  # the coarsest step whose error stays within pass_noise_fraction of the camera's temporal noise:
+  # about a fifth fewer bytes), 'half' (float16, 0.05 % precision) or 'float32'; the images are
+  # developed from the stored values either way, so sweeps reproduce them bit for bit
+  pass_encoding: half_noise_matched
+  # pass_encoding 'half_noise_matched': the RMS rounding error of a stored pass value as a
+  # fraction of the camera's temporal noise at the dataset's exposure cap (shot and dark noise)
+  pass_noise_fraction: 0.1
   # normal{0,1}.exr
   write_normals: true
   # raw{0,1}.png, the 16-bit Bayer mosaic

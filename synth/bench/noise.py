@@ -47,7 +47,8 @@ def _wrapped(x: np.ndarray) -> np.ndarray:
 
 
 def _decode(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from synth.camera.ppn import PpnConfig, ppn
+    from synth.camera.ppn import ppn
+    from synth.camera.config import PpnConfig
 
     r = ppn(np.asarray(rgb, dtype=np.float64), PpnConfig(min_modulation=0.0))
     return r.phase_rad.astype(np.float64), r.modulation.astype(np.float64)
@@ -88,8 +89,8 @@ def scene_noise(ctx, spec, seed: int, reference: bool = True) -> dict[str, Any]:
     def develop(r, sensor_seed: int, noise: bool) -> np.ndarray:
         s = setups[0] if noise else dataclasses.replace(setups[0], sensor=setups[0].sensor.model_copy(update={"noise": False}))
         prim = r.projector_primaries[0] if ex.write_projector_primaries else None
-        p = stored_passes(r.projector[0], prim, ex.pass_encoding, **ctx.pass_split())
-        a = stored_passes(r.ambient[0], None, ex.pass_encoding)
+        p = stored_passes(r.projector[0], prim, **ctx.pass_storage(0, projector=True))
+        a = stored_passes(r.ambient[0], None, **ctx.pass_storage(0, projector=False))
         return develop_camera(p.total, a.total, s, ctx.cfg.ppn, illum, temporal_noise_rng(sensor_seed, 0),
                               p.primaries, 0.25, r.gt[0].depth_m).ppn.phase_rad.astype(np.float64)
 
@@ -138,7 +139,7 @@ def preset_noise(config: str | Path | None, scenes: int = 3, overrides: tuple[st
     rows = []
     for i in range(scenes):
         seed = sample_seed(cfg.seed, i)
-        rows.append(scene_noise(ctx, sample_scene(ctx.scene_sampler_config(), seed), seed, reference))
+        rows.append(scene_noise(ctx, sample_scene(ctx.cfg.scene, seed, ctx.scene_rig), seed, reference))
 
     def pooled(key: str, weight: str = "pixels") -> float:
         w = np.array([r[weight] for r in rows], dtype=np.float64)

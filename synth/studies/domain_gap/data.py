@@ -16,18 +16,20 @@ import numpy as np
 
 from synth.errors import ConfigError
 from synth.studies.domain_gap.factors import NominalCamera
-from synth.studies.domain_gap.plan import RENDER_CONFIGS, StudyConfig
+from synth.studies.domain_gap.plan import StudyConfig
 
 #: Files of a sample that the digest of a dataset covers (what training and scoring read).
 DIGEST_FILES = ("im0.png", "im1.png", "ppn0.png", "ppn1.png", "disp0.pfm", "mask0nocc.png", "mask0lit.png")
 
 
 def resolve_config(path: str) -> Path:
+    from synth.data import data_dir, preset_path
+
     p = Path(path)
-    if not p.is_file() and (RENDER_CONFIGS / p).is_file():
-        p = RENDER_CONFIGS / p
     if not p.is_file():
-        raise ConfigError(f"study.generate_config: no file {path!r} (nor in {RENDER_CONFIGS})")
+        p = preset_path(path) or p
+    if not p.is_file():
+        raise ConfigError(f"study.generate_config: no file {path!r} (nor a preset in {data_dir('render_configs')})")
     return p
 
 

@@ -15,14 +15,11 @@ Domains (each a render of its own sampler, then a sweep of its camera)::
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 from synth.errors import ConfigError
 from synth.studies.domain_gap.factors import FACTORS
 from synth.studies.domain_gap.statistics import StatsSettings
-
-RENDER_CONFIGS = Path(__file__).resolve().parents[3] / "render_configs"
 
 #: Training runs: name -> (training domain, input, label in the table).
 TRAIN_RUNS: dict[str, tuple[str, str, str]] = {
