@@ -48,7 +48,7 @@ def render_twice(base_cfg: Any, scenes: int) -> tuple[Any, list[tuple[Any, Any, 
     out = []
     for i in range(scenes):
         seed = sample_seed(base_cfg.seed, i)
-        spec = sample_scene(ctx.scene_sampler_config(), seed)
+        spec = sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)
         a, b = (render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, s,
                               lenses=ctx.cfg.camera.lenses()) for s in (seed, seed + 1))
         out.append((spec, a, b, seed))
