@@ -55,17 +55,19 @@ def render_twice(base_cfg: Any, scenes: int) -> tuple[Any, list[tuple[Any, Any, 
     return ctx, out
 
 
-def _develop(ctx: Any, spec: Any, r: Any, noise_seed: int, noise: bool) -> Any:
+def _develop(store: Any, ctx: Any, spec: Any, r: Any, noise_seed: int, noise: bool) -> Any:
+    """Develop the left camera of render ``r`` with ``ctx``'s camera, from the passes as the
+    render's context ``store`` writes them (their encoding and precision)."""
     from synth.camera.pipeline import develop_camera, resolve_illuminant, sequence_start_phase, temporal_noise_rng
     from synth.io.passes import stored_passes
 
     setup = ctx.camera_setups()[0]
     if not noise:
         setup = dataclasses.replace(setup, sensor=setup.sensor.model_copy(update={"noise": False}))
-    ex = ctx.cfg.export
+    ex = store.cfg.export
     prim = r.projector_primaries[0] if (ex.write_projector_primaries and r.projector_primaries) else None
-    p = stored_passes(r.projector[0], prim, ex.pass_encoding, **ctx.pass_split())
-    a = stored_passes(r.ambient[0], None, ex.pass_encoding)
+    p = stored_passes(r.projector[0], prim, **store.pass_storage(0, projector=True))
+    a = stored_passes(r.ambient[0], None, **store.pass_storage(0, projector=False))
     illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     return develop_camera(p.total, a.total, setup, ctx.cfg.ppn, illum, temporal_noise_rng(noise_seed, 0), p.primaries,
                           sequence_start_phase(noise_seed, setup.sequence), r.gt[0].depth_m)
@@ -85,8 +87,8 @@ def budget(base_cfg: Any, points: Mapping[str, Mapping[str, Any]], scenes: int) 
         for spec, ra, rb, seed in renders:
             gt = ra.gt[0]
             base = gt.lit & gt.nonoccluded & np.isfinite(gt.disparity_px)
-            a0, b0 = _develop(ctx, spec, ra, seed, False), _develop(ctx, spec, rb, seed, False)
-            s1, s2 = _develop(ctx, spec, ra, 101, True), _develop(ctx, spec, ra, 202, True)
+            a0, b0 = _develop(ctx0, ctx, spec, ra, seed, False), _develop(ctx0, ctx, spec, rb, seed, False)
+            s1, s2 = _develop(ctx0, ctx, spec, ra, 101, True), _develop(ctx0, ctx, spec, ra, 202, True)
             keep = base & a0.ppn.mask & b0.ppn.mask & s1.ppn.mask & s2.ppn.mask
             acc["render_image"].append((a0.linear_rgb - b0.linear_rgb)[base])
             acc["sensor_image"].append((s1.linear_rgb - s2.linear_rgb)[base])
