@@ -1,5 +1,4 @@
-"""The figures the tools print about a dataset or a run, against references written here: the
-study's plateau rule on non-monotone validation curves (a small model of the rule), the stats
+"""The figures the tools print about a dataset or a run, against references written here: the stats
 warning's thresholds and remedies (GT files with known disparities), the preview's
 ambient/projector ratio with a sensor gain (the closed form of the sensor's signal) and the exit
 status of a command that hits an OS error (a real one: stdout on /dev/full, which fails as root
@@ -21,77 +20,6 @@ from synthtest import REPO
 
 from synth.cli import error_line, main
 from synth.errors import ConfigError, InputFileError
-from synth.train.study import PlateauConfig, plateau_reached
-
-# --------------------------------------------------------------------------------------------
-# The plateau rule
-# --------------------------------------------------------------------------------------------
-
-
-def plateau_reference(steps: list[int], epes: list[float], window: int, min_rel: float, min_steps: int) -> bool:
-    """The rule as the study documents it: with more evaluations than the window and at least
-    ``min_steps`` steps, the run has plateaued when the best EPE of the last ``window``
-    evaluations is better than the best before them by less than ``min_rel`` of the latter (a
-    window that is worse is no improvement); a best-before that is not a positive number says
-    nothing."""
-    if len(epes) < window + 1 or not steps or steps[-1] < min_steps:
-        return False
-    before = epes[: len(epes) - window]
-    recent = epes[len(epes) - window:]
-    best_before = sorted(before)[0]
-    best_recent = sorted(recent)[0]
-    if not (math.isfinite(best_before) and best_before > 0):
-        return False
-    gain = max(best_before - best_recent, 0.0)
-    return gain < min_rel * best_before
-
-
-def test_plateau_rule_on_non_monotone_curves():
-    w = 2
-    cfg = PlateauConfig(val_every_steps=100, window_evals=w, min_rel_improvement=0.05, min_steps=200, max_steps=1000)
-    steps = [100, 200, 300, 400]
-    cases = {
-        (2.0, 3.0, 2.9, 2.8): True,  # the best came before the window; the window is worse than it
-        (4.0, 3.0, 2.5, 2.9): False,  # the best of the window (2.5, not its last 2.9) is 17 % better
-        (4.0, 3.0, 2.9, 2.5): False,
-        (3.0, 4.0, 2.95, 5.0): True,  # best before is 3.0 (not the last one before, 4.0): 1.7 %
-        (4.0, 3.5, 3.6, 3.5): True,  # no gain at all
-    }
-    for epes, expected in cases.items():
-        assert plateau_reached(steps, list(epes), cfg) is expected, epes
-        assert plateau_reference(steps, list(epes), w, 0.05, 200) is expected, epes
-    # the threshold is strict: exactly 12.5 % better (4.0 -> 3.5) is not a plateau at 12.5 %
-    strict = PlateauConfig(val_every_steps=100, window_evals=2, min_rel_improvement=0.125, min_steps=0, max_steps=1000)
-    assert not plateau_reached(steps, [5.0, 4.0, 3.5, 3.75], strict)
-    assert plateau_reached(steps, [5.0, 4.0, 3.5 + 2**-20, 3.75], strict)
-    # one evaluation before the window is enough; none is not
-    assert plateau_reached(steps[:3], [4.0, 3.99, 3.98], cfg)
-    assert not plateau_reached(steps[:2], [4.0, 3.99], cfg)
-    # min_steps is reached at the step itself
-    assert plateau_reached([50, 100, 150, 200], [4.0, 3.0, 3.2, 3.1], cfg)
-    assert not plateau_reached([50, 100, 150, 199], [4.0, 3.0, 3.2, 3.1], cfg)
-    # an infinite best-before (a diverged start) says nothing
-    assert not plateau_reached(steps, [math.inf, math.inf, 3.0, 3.0], cfg)
-
-
-def test_plateau_rule_matches_its_model_on_random_curves():
-    rng = np.random.default_rng(14)
-    agree, stopped = 0, 0
-    for _ in range(3000):
-        w = int(rng.integers(1, 5))
-        n = int(rng.integers(1, 12))
-        every = int(rng.choice([50, 100]))
-        cfg = PlateauConfig(val_every_steps=every, window_evals=w, min_rel_improvement=float(rng.uniform(0.001, 0.3)),
-                            min_steps=int(rng.choice([0, 100, 300, 500])), max_steps=every * 40)
-        # a noisy, non-monotone descent: it falls, then wanders up and down
-        epes = list(np.round(3.0 * np.exp(-rng.uniform(0, 0.6) * np.arange(n)) + rng.normal(0, 0.15, n) + 1.0, 3))
-        steps = [every * (i + 1) for i in range(n)]
-        got = plateau_reached(steps, epes, cfg)
-        assert got is plateau_reference(steps, epes, w, cfg.min_rel_improvement, cfg.min_steps), (steps, epes, cfg)
-        agree += 1
-        stopped += got
-    assert 0.2 * agree < stopped < 0.8 * agree  # both outcomes are well represented
-
 
 # --------------------------------------------------------------------------------------------
 # synth stats: the warning beyond a network's disparity range

@@ -253,3 +253,10 @@ class PpnConfig(StrictModel):
         "real captures). Integer input is scaled by its dtype's max first.",
     )
     gamma: float = Field(2.2, gt=0, description="Exponent of inverse_tone='gamma'.")
+    source: Literal["isp_linear", "image_u8"] = Field(
+        "isp_linear",
+        description="What synth generate decodes: 'isp_linear', the ISP's float linear output (before its tone "
+        "curve and the 8-bit quantisation); 'image_u8', the camera's 8-bit output image (im*.png) with the ISP's "
+        "tone curve inverted (inverse_tone and gamma are then the ISP's), as a real capture is decoded, so that an "
+        "RGB input and a PPN input carry the same developed camera output at the same bit depth.",
+    )
