@@ -391,9 +391,9 @@ def test_eval_of_missing_predictions_writes_valid_json(ws, tmp_path, capsys) -> 
 
 def test_no_module_writes_json_without_the_strict_writer() -> None:
     """json.dump(s) would write bare NaN/Infinity: every JSON file synth writes goes through
-    synth.io.text.json_text / write_json (allow_nan=False, non-finite -> null). The study is
-    left to its move into synth/studies/domain_gap (its report JSON is its own)."""
-    exempt = {"synth/io/text.py", "synth/train/study.py"}
+    synth.io.text.json_text / write_json (allow_nan=False, non-finite -> null), the study's
+    included."""
+    exempt = {"synth/io/text.py"}
     offenders = []
     for p in sorted((REPO / "synth").rglob("*.py")):
         rel = str(p.relative_to(REPO))

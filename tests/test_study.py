@@ -309,11 +309,11 @@ def test_every_figure_comes_from_the_per_image_scores(study):
         assert row["epe"]["lo"] <= row["epe"]["estimate"] <= row["epe"]["hi"]
     assert [o["claim"] for o in a["orderings"]] == [c.text for c in CLAIMS]
     assert all(o["status"] in ("holds", "fails", "not resolved") for o in a["orderings"])
-    for run, r in a["in_domain"].items():
+    for r in a["in_domain"].values():
         assert r["beats_sgbm"] == (r["epe"]["p_holm"] < 0.05 and r["bad1"]["p_holm"] < 0.05)
     pc = a["positive_control"]
     assert pc["factor"] == "rectification" and set(pc["nets"]) == set(ABLATION_NETS)
-    for name, ab in a["ablation"].items():
+    for ab in a["ablation"].values():
         zero = ab["points"][0]
         for p in ab["points"]:
             for lab, (run, inp) in ABLATION_NETS.items():

@@ -58,7 +58,7 @@ def main(folder, fit=None):
     if fit:
         est = json.loads((Path(fit) / "fit.json").read_text())["estimates"]
         mine = {k: est[k]["value"] for k in est if k.startswith("camera.sensor.") and est[k]["fitted"]}
-    print(json.dumps({"emva1288 (G1 plane)": out, "synth fit": mine,
+    print(json.dumps({"emva1288 (G1 plane)": out, "synth fit": mine,  # printed, not written anywhere
                       "truth": {k: v for k, v in truth.items() if k.startswith("camera.sensor.")}}, indent=1))
 
 

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+from synth.io.text import write_json
 
 Row = dict[str, Any]
 
@@ -127,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     res = round_trip(work, list(range(args.first_seed, args.first_seed + args.seeds)), args.config,
                      overrides=args.overrides)
     rows = summary_rows(res)
-    (args.out / "fit_round_trip.json").write_text(json.dumps({"rows": rows, **res}, indent=1, default=str))
+    write_json(args.out / "fit_round_trip.json", {"rows": rows, **res})
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     note = (f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; load average at "
             f"the end {load}; config {res['config']}, seeds {[s['seed'] for s in res['seeds']]}.")

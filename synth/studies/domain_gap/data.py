@@ -17,6 +17,7 @@ import numpy as np
 from synth.errors import ConfigError
 from synth.studies.domain_gap.factors import NominalCamera
 from synth.studies.domain_gap.plan import StudyConfig
+from synth.io.text import write_json
 
 #: Files of a sample that the digest of a dataset covers (what training and scoring read).
 DIGEST_FILES = ("im0.png", "im1.png", "ppn0.png", "ppn1.png", "disp0.pfm", "mask0nocc.png", "mask0lit.png")
@@ -40,7 +41,7 @@ def num_samples(root: Path) -> int:
 
 def render_sets(cfg: StudyConfig, seed: int, overrides: dict[str, Any]) -> list[str]:
     """``--set`` list of a render: the study's own, the render's overrides, the seed."""
-    return [*cfg.generate_overrides, *(f"{k}={json.dumps(v)}" for k, v in overrides.items()), f"seed={seed}"]
+    return [*cfg.generate_overrides, *(f"{k}={json.dumps(v, allow_nan=False)}" for k, v in overrides.items()), f"seed={seed}"]
 
 
 def load_render_config(cfg: StudyConfig, seed: int, overrides: dict[str, Any]) -> Any:
@@ -111,7 +112,7 @@ def replicate_root(domain: Path, out: Path, seed: int, fraction: float) -> dict[
     for split in ("val", "test"):
         (out / "splits" / f"{split}.txt").write_text((domain / "splits" / f"{split}.txt").read_text(encoding="utf-8"),
                                                    encoding="utf-8")
-    (out / "replicate.json").write_text(json.dumps(record) + "\n", encoding="utf-8")
+    write_json(out / "replicate.json", record)
     return record
 
 

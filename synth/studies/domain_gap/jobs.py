@@ -17,20 +17,19 @@ from pathlib import Path
 from typing import Any
 
 from synth.errors import ConfigError
+from synth.io.text import write_json
 
 RUN_RECORD = "study_run.json"
 
 
 def _map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list[Any]:
-    """``[fn(x) for x in items]`` on ``workers`` spawned processes (in this process for 1), in
-    the order of ``items`` whatever the order of completion."""
-    if workers <= 1 or len(items) <= 1:
-        return [fn(x) for x in items]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    """``[fn(x) for x in items]`` on the project's one process pool
+    (:func:`synth.dataset.executors.pool_map`: spawned workers that die with the parent and stop
+    at once on an error), in the order of ``items`` whatever the order of completion. Each job
+    fixes its own torch threads (:func:`torch_settings`), so the pool caps none."""
+    from synth.dataset.executors import pool_map
 
-    with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=mp.get_context("spawn")) as ex:
-        return list(ex.map(fn, items))
+    return pool_map(fn, items, workers, limits=())
 
 
 def torch_settings(threads: int, deterministic: bool) -> dict[str, Any]:
@@ -73,7 +72,7 @@ def train_job(job: dict[str, Any]) -> dict[str, Any]:
               "peak_lr": max(r["lr"] for r in steps) if steps else None,
               "final_val": res.val, "train_seconds": round(res.seconds, 2),
               "wall_seconds": round(time.perf_counter() - t0, 2), "torch": env}
-    (out / RUN_RECORD).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    write_json(out / RUN_RECORD, record)
     return record
 
 

@@ -162,7 +162,7 @@ class StudyConfig:
         for name in ("workers", "torch_threads", "steps", "noise_scenes"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"study.{name}: must be >= 1, got {getattr(self, name)}")
-        for name, strengths in {**self.factors, **{k: (v,) for k, v in self.target_factors.items()}}.items():
+        for name in {**self.factors, **self.target_factors}:
             FACTORS.get_method(name, key="study.factors")
         for name, strengths in self.factors.items():
             if len(strengths) < 2:

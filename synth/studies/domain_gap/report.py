@@ -12,6 +12,7 @@ from synth.studies.domain_gap.factors import FACTORS
 from synth.studies.domain_gap.plan import ABLATION_NETS, TRAIN_RUNS
 from synth.studies.domain_gap.report_text import conclusions, cost_section, setup_section
 from synth.studies.domain_gap.statistics import ci_text, fmt_p
+from synth.io.text import json_text
 
 VERDICT_TEXT = {
     "neutralised": "PPN neutralises it: the RGB-trained network's EPE rises (resolved), the PPN-trained network's "
@@ -25,7 +26,7 @@ VERDICT_TEXT = {
 
 
 def write_outputs(result: dict[str, Any], out: Path) -> None:
-    (out / "study.json").write_text(json.dumps(result, separators=(",", ":")) + "\n", encoding="utf-8")
+    (out / "study.json").write_text(json_text(result, indent=None) + "\n", encoding="utf-8")
     (out / "table.txt").write_text(format_table(result) + "\n", encoding="utf-8")
     write_report(result, out)
 
@@ -84,7 +85,7 @@ def write_report(result: dict[str, Any], out: Path) -> Path:
           f"{cfg['train']['lr']:g}, annealed linearly towards zero; the final model is the one kept and scored: no "
           f"model selection on a validation split). Replicate k of a run has seed `seeds[k]` and trains on its own "
           f"random {100 * cfg['train_fraction']:g} % of its domain's training split. Settings: "
-          f"`{json.dumps(cfg['train'])}`.", "",
+          f"`{json.dumps(cfg['train'], allow_nan=False)}`.", "",
           _row(["run / replicate", "seed", "train images", "final lr / peak", "final val EPE px", "train s"]),
           _row(["---"] * 6)]
     for key, r in tr.items():

@@ -12,7 +12,7 @@ from synth.studies.domain_gap.statistics import ci_text, fmt_p
 
 
 def _settings(d: dict[str, Any]) -> str:
-    return ", ".join(f"`{k}={json.dumps(v)}`" for k, v in d.items()) or "none"
+    return ", ".join(f"`{k}={json.dumps(v, allow_nan=False)}`" for k, v in d.items()) or "none"
 
 
 def setup_section(result: dict[str, Any]) -> list[str]:

@@ -100,7 +100,7 @@ def _renders(cfg: StudyConfig, out: Path, progress: bool) -> tuple[dict[str, Pat
     by_key: dict[str, str] = {}
 
     def render(name: str, num: int, seed: int, over: dict[str, Any]) -> None:
-        key = json.dumps([num, seed, over], sort_keys=True)
+        key = json.dumps([num, seed, over], sort_keys=True, allow_nan=False)
         if key in by_key:
             roots[name] = roots[by_key[key]]
             records[name] = {"same_as": by_key[key], "seed": seed, "overrides": over}
@@ -139,7 +139,7 @@ def _ablation_plan(cfg: StudyConfig, roots: dict[str, Path], nominal: Any) -> tu
         for k, s in enumerate(strengths):
             src = f"ablation_{name}_{s:g}" if f.needs_render and k else "ablation"
             settings = {**base, **({} if f.needs_render else f.settings(s, nominal))}
-            key = json.dumps([src, settings], sort_keys=True)
+            key = json.dumps([src, settings], sort_keys=True, allow_nan=False)
             if key not in by_key:
                 by_key[key] = "nominal" if settings == base and src == "ablation" else f"{name}_s{k}"
                 sweeps[by_key[key]] = (src, settings)
@@ -240,7 +240,7 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = True,
             tasks = [("in_domain", domains[dom], "test", inp)]
             if run in TABLE_RUNS:
                 tasks += [(f"{d}/{i}", domains[d], "all", i) for d in ("target", "target_scenes") for i in INPUTS]
-            for lab, (arun, ainp) in ABLATION_NETS.items():
+            for arun, ainp in ABLATION_NETS.values():
                 if arun == run:
                     tasks += [(f"ablation/{p}/{ainp}", r, "all", ainp) for p, r in abl_roots.items()]
             add(key, str(out / "runs" / run / key.split("/")[1] / "model_final.pth"), tasks)
