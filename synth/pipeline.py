@@ -149,7 +149,7 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
     :mod:`synth.render.ground_truth` refuses a failed one)."""
     rendered = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed,
                              lenses=ctx.cfg.camera.lenses())
-    check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px)
+    check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px, rendered.gt[1])
     t0 = time.perf_counter()
     # develop from exactly what the pass files hold (their encoding), so a sweep reproduces it
     ex = ctx.cfg.export

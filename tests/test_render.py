@@ -173,24 +173,26 @@ def example_renders(rig, spectral_inputs):
 def test_plane_gt_depth_disparity_and_check(white_planes, rig, z_m):
     _, r = white_planes[z_m]
     d_exact = rig.left.fx_px * rig.baseline_m / z_m
-    z32 = np.float32(z_m)
-    ulp = np.spacing(z32)  # ~6e-8 m
     for i, g in enumerate(r.gt):
         cam = rig.cameras[i]
         assert g.hit.all(), "the plane fills the view"
         assert g.depth_m.dtype == np.float32 and g.disparity_px.dtype == np.float32
-        # Not bit-exact: Mitsuba interpolates the hit point from the triangle's vertices with
-        # barycentric weights in float32, so z comes out within one ulp of Z (measured: 1 ulp
-        # at some pixels, exact at the others).
-        assert np.max(np.abs(g.depth_m.astype(np.float64) - z_m)) <= ulp
-        np.testing.assert_allclose(g.disparity_px, d_exact, rtol=0, atol=1e-4)
-        # the GT points are the analytic ray-plane intersections
-        np.testing.assert_allclose(g.position_m, _plane_points(cam, z_m), rtol=0, atol=2e-6)
+        # Exact: the hit point is the pixel-centre ray's intersection with the plane in float64
+        # (Mitsuba's own float32 point came out within one float32 ulp of Z; measured: 1 ulp at
+        # some pixels), so z is Z to float64 precision and d = fx·B/Z is rounded once to float32.
+        assert np.max(np.abs(g.position_m[..., 2] - z_m)) <= 2 * np.spacing(z_m)
+        np.testing.assert_allclose(g.position_m, _plane_points(cam, z_m), rtol=0, atol=4 * np.spacing(2.0))
+        assert np.all(g.depth_m == np.float32(z_m))
+        assert np.all(g.disparity_px == np.float32(d_exact))
         assert np.all(np.abs(g.normal[..., 2]) > 1 - 1e-6)
-    check = check_left_disparity(rig, r.gt[0], 1e-3)
+    check = check_left_disparity(rig, r.gt[0], 1e-3, r.gt[1])
     print(f"z={z_m}: check {check.as_dict()}")
     assert check.passed
-    assert check.max_error_px < 1e-3 and check.max_pixel_centre_error_px < 1e-3
+    # the float32 rounding of d (< half an ulp, 4e-6 px at d = 5-7 px) and of Mitsuba's points
+    # (measured: 2.8e-5 px)
+    assert check.max_error_px < 1e-5 and check.max_pixel_centre_error_px < 1e-9
+    assert check.renderer_max_error_px < 1e-4 and check.ill_conditioned_pixels == 0
+    assert check.max_outside_triangle_px < 1e-9
     assert check.checked_pixels == int(r.gt[0].nonoccluded.sum()) > 0
 
 
@@ -458,7 +460,7 @@ def test_sampled_scene_renders_with_valid_gt(example_renders, rig):
     spec, r = example_renders
     s = r["a"]
     assert len(spec.shapes) > 1
-    check = check_left_disparity(rig, s.gt[0], RenderConfig().gt_tolerance_px)
+    check = check_left_disparity(rig, s.gt[0], RenderConfig().gt_tolerance_px, s.gt[1])
     print(f"example_000: {check.as_dict()}, timing {s.timing_s}")
     assert check.passed
     for img in s.projector + s.ambient:

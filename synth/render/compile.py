@@ -562,6 +562,47 @@ def compile_scene(
     return scene
 
 
+#: The largest face or shape count whose index a float32 AOV holds exactly (2^24).
+AOV_INDEX_LIMIT = 1 << 24
+
+
+def aov_shape_lookup(mi, scene, n_shapes: int):
+    """A function mapping the ``shape_index`` AOV of ``scene`` (float [H, W]) to the index of the
+    shape in ``spec.shapes`` (int64 [H, W], -1 where no shape was hit).
+
+    The AOV holds the shape's Dr.Jit registry id in the JIT variants and its 1-based position in
+    ``scene.shapes()`` in the scalar ones; the spec index comes from the name compile_scene gave
+    the shape (``shape_NNN_<name>``)."""
+    import re
+
+    import drjit as dr
+
+    if n_shapes >= AOV_INDEX_LIMIT:
+        raise ValueError(f"{n_shapes} shapes: a float32 AOV cannot index them exactly")
+    keys, values = [], []
+    for pos, shape in enumerate(scene.shapes()):
+        m = re.fullmatch(r"shape_(\d{3,})_.*", shape.id())
+        if m is None:
+            continue
+        if dr.is_jit_v(mi.Float):
+            key = int(np.asarray(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape)))[0])
+        else:
+            key = pos + 1
+        keys.append(key)
+        values.append(int(m.group(1)))
+    table = np.full(max(keys, default=0) + 1, -1, np.int64)
+    table[keys] = values
+    if sorted(values) != list(range(n_shapes)):
+        raise ValueError(f"the scene's shapes {sorted(values)} are not the spec's {n_shapes}")
+
+    def lookup(aov: np.ndarray) -> np.ndarray:
+        k = np.rint(np.asarray(aov)).astype(np.int64)
+        ok = (k >= 0) & (k < table.size)
+        return np.where(ok, table[np.where(ok, k, 0)], -1)
+
+    return lookup
+
+
 def build_meshes(spec) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]]:
     """World-space triangle meshes ``(vertices, faces, normals or None, uv or None)`` of every
     shape of a spec (deterministic). UVs (in texture tiles, from the LOCAL coordinates, see

@@ -15,10 +15,12 @@ import numpy as np
 
 from synth.render.backend import mitsuba
 from synth.render.config import RenderConfig
-from synth.render.ground_truth import CameraGroundTruth, camera_ground_truth
+from synth.render.ground_truth import CameraGroundTruth, camera_ground_truth, surface_hits
 from synth.render.compile import (
+    AOV_INDEX_LIMIT,
     PHOTONS_PER_J_AT_REF,
     SpectralInputs,
+    aov_shape_lookup,
     build_meshes,
     compile_scene,
     light_pass_renders,
@@ -187,13 +189,20 @@ def render_sample(
         timing[f"{light}_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    aov = mi.load_dict({"type": "aov", "aovs": "pos:position,nrm:sh_normal,dist:depth"})
+    # one ray through each pixel centre: which triangle it hits (the hit point is rebuilt from
+    # it exactly, surface_hits), Mitsuba's float32 point (for the check) and the shading normal
+    aov = mi.load_dict({"type": "aov",
+                        "aovs": "pos:position,nrm:sh_normal,dist:depth,sid:shape_index,pid:prim_index"})
+    shape_of = aov_shape_lookup(mi, scenes["projector"], len(spec.shapes))
+    if max((len(m[1]) for m in meshes), default=0) >= AOV_INDEX_LIMIT:
+        raise ValueError(f"a mesh has {max(len(m[1]) for m in meshes)} faces: a float32 AOV cannot index them exactly")
     gts = []
     for i in range(2):
         a = _render(mi, scenes["projector"], sensor_index(n_proj, i, None), 1, 0, integrator=aov)
         hit = a[..., 6] > 0
-        nrm = a[..., 3:6]
-        gts.append(camera_ground_truth(scenes["projector"], rig, i, a[..., 0:3], nrm, hit))
+        hits = surface_hits(rig.cameras[i], meshes, shape_of(a[..., 7]), np.rint(a[..., 8]).astype(np.int64), hit,
+                            a[..., 0:3])
+        gts.append(camera_ground_truth(scenes["projector"], rig, i, hits, a[..., 3:6]))
     timing["gt_s"] = time.perf_counter() - t0
     for light in out:
         for img in out[light]:
