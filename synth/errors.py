@@ -31,4 +31,9 @@ class OutputError(SynthError):
 
 
 class GroundTruthError(SynthError):
-    """A rendered sample failed its ground-truth check and must not be written."""
+    """A rendered sample failed its ground-truth check and must not be written. Deterministic:
+    the same config and seed render the same sample and fail the same way, so the executors do
+    not retry it."""
+
+    #: rendering the same sample again gives the same failure (the executors do not retry it)
+    deterministic = True

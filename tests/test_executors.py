@@ -110,6 +110,45 @@ def test_work_units_do_not_depend_on_order_or_workers(monkeypatch, tmp_path):
     assert not {sample_seed(10, i) for i in range(50)} & set(full.values())
 
 
+def _fails_its_gt_check(ctx, index, samples_dir):
+    from synth.errors import GroundTruthError
+
+    raise GroundTruthError(f"sample {index:06d}: ground-truth check failed")
+
+
+def _fails_otherwise(ctx, index, samples_dir):
+    raise OSError("a flaky network mount")
+
+
+def test_a_ground_truth_error_is_attempted_once(tmp_path):
+    """A failed GT check is deterministic (same config and seed, same sample, same failure): one
+    attempt, and the error line says so; any other failure keeps its retries."""
+    from synth.config import load_config
+    from synth.dataset.executors import WorkUnit, run_unit
+    from synth.dataset.writer import sample_seed
+
+    cfg = load_config(None, ["rig.resolution_scale=0.05"])
+    unit = WorkUnit(0, sample_seed(cfg.seed, 0))
+    gt = run_unit(_fails_its_gt_check, cfg, tmp_path, unit, retries=2)
+    assert not gt.ok and gt.attempts == 1
+    assert gt.error == "GroundTruthError: sample 000000: ground-truth check failed (deterministic: not retried)"
+    other = run_unit(_fails_otherwise, cfg, tmp_path, unit, retries=2)
+    assert not other.ok and other.attempts == 3 and other.error == "OSError: a flaky network mount"
+
+
+@pytest.mark.render
+def test_a_failed_gt_check_is_rendered_once(tiny_config, tmp_path):
+    """A real sample whose GT check cannot pass (a tolerance of 1e-9 px, below the float32
+    rounding of the disparity): the run records it after one render."""
+    out = tmp_path / "ds"
+    r = synth("generate", "--config", str(tiny_config), "--num", "1", "--out", str(out), "--no-progress",
+              "--set", "render.gt_tolerance_px=1e-9", check=False)
+    assert r.returncode == 1, r.stderr
+    assert "000000 after 1 attempt(s): GroundTruthError: sample 000000: ground-truth check failed" in r.stderr
+    assert "(deterministic: not retried)" in r.stderr
+    assert "failed after 1 attempt(s)" in (out / "errors" / "000000.txt").read_text(encoding="utf-8")
+
+
 def test_mismatched_unit_is_a_failed_outcome_not_a_crash(tmp_path):
     from synth.config import load_config
     from synth.dataset.executors import WorkUnit, run_unit

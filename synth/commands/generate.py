@@ -51,7 +51,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--address", metavar="ADDR", default=None,
                    help="--executor ray: cluster to join ('auto', 'ray://host:10001'); default: start a local Ray")
     p.add_argument("--retries", metavar="N", type=int, default=2,
-                   help="retries of a failed sample before it is recorded in DIR/errors/")
+                   help="retries of a failed sample before it is recorded in DIR/errors/ (a failed GT check "
+                   "is deterministic and not retried)")
     return p
 
 

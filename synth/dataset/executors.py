@@ -32,7 +32,11 @@ mount directly.
 
 Failures
 --------
-A failed sample is retried ``--retries`` times (default 2), in the worker, and then recorded:
+A failed sample is retried ``--retries`` times (default 2), in the worker, and then recorded
+(a deterministic failure, an exception with ``deterministic = True`` such as
+:class:`synth.errors.GroundTruthError`, is recorded after its first attempt: the same config and
+seed would render the same sample and fail the same way; its error line says "deterministic: not
+retried"):
 its traceback goes to ``DIR/errors/NNNNNN.txt``, the run goes on, and the command exits 1 with a
 summary naming every failed sample; ``--resume`` renders just the missing ones. A worker that
 dies (OOM kill, segfault) counts as a failed attempt of the samples it held. Storage errors
@@ -124,8 +128,9 @@ SampleFn = Callable[[Any, int, Path], dict[str, Any]]
 
 
 def run_unit(sample_fn: SampleFn, ctx_or_cfg, samples_dir: str | Path, unit: WorkUnit, retries: int) -> SampleOutcome:
-    """Run ``sample_fn`` (render, check and write one sample), retrying up to ``retries`` times;
-    never raises (except ``KeyboardInterrupt``/``SystemExit``)."""
+    """Run ``sample_fn`` (render, check and write one sample), retrying up to ``retries`` times
+    (a deterministic failure, ``exc.deterministic``, not at all); never raises (except
+    ``KeyboardInterrupt``/``SystemExit``)."""
     from synth.dataset.writer import SampleWriteError, sample_seed
     from synth.pipeline import GenerationContext, context_for
 
@@ -146,8 +151,13 @@ def run_unit(sample_fn: SampleFn, ctx_or_cfg, samples_dir: str | Path, unit: Wor
             tb = traceback.format_exc()
             if isinstance(exc, SampleWriteError) and exc.fatal:
                 break
+            if getattr(exc, "deterministic", False):
+                break
     fatal = isinstance(last, SampleWriteError) and last.fatal
-    return SampleOutcome(unit.index, False, attempts, error=_one_line(last), traceback=tb, fatal=fatal,
+    error = _one_line(last)
+    if getattr(last, "deterministic", False):
+        error += " (deterministic: not retried)"
+    return SampleOutcome(unit.index, False, attempts, error=error, traceback=tb, fatal=fatal,
                          seconds=time.perf_counter() - t0)
 
 
