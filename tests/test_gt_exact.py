@@ -26,7 +26,7 @@ import pytest
 from synth.config import load_config
 from synth.pipeline import GenerationContext
 from synth.render.compile import build_meshes
-from synth.render.ground_truth import check_left_disparity, require_passed, surface_hits
+from synth.render.ground_truth import check_left_disparity, position_to_depth, require_passed, surface_hits
 from synth.render.passes import render_sample
 from synth.rig.config import RigConfig
 from synth.rig.geometry import build_rig
@@ -269,3 +269,23 @@ def test_check_catches_a_wrong_triangle(slivers):
     bad = dataclasses.replace(g, hits=hits, position_m=hits.position_m)
     check = check_left_disparity(rig, bad, TOL_PX)
     assert not check.passed and check.max_outside_triangle_px > 1.0
+
+
+def test_check_catches_a_renderer_camera_that_differs_from_the_rig(slivers):
+    """The GT assembled for a rig whose fx is 0.1 % off what Mitsuba rendered (say a wrong field
+    of view in the scene dict): the GT is self-consistent (its points lie on that rig's rays,
+    the disparity is that rig's), so only Mitsuba's own points tell, and the check fails."""
+    rig, spec, gts = slivers
+    meshes = build_meshes(spec)
+    wrong = dataclasses.replace(rig, cameras=tuple(dataclasses.replace(c, fx_px=c.fx_px * 1.001, fy_px=c.fy_px * 1.001)
+                                                   for c in rig.cameras))
+    assembled = []
+    for cam, g in zip(wrong.cameras, gts):
+        hits = surface_hits(cam, meshes, g.hits.shape_index, g.hits.prim_index, g.hit, g.hits.renderer_position_m)
+        depth = position_to_depth(hits.position_m, g.hit, cam)
+        assembled.append(dataclasses.replace(g, hits=hits, position_m=hits.position_m, depth_m=depth.astype(np.float32),
+                                             disparity_px=wrong.depth_to_disparity(depth)))
+    check = check_left_disparity(wrong, assembled[0], TOL_PX, assembled[1])
+    print(check.as_dict())
+    assert check.max_error_px < 1e-4 and check.max_pixel_centre_error_px < 1e-9  # self-consistent
+    assert not check.passed and check.renderer_max_error_px > 0.05  # 0.001·96 px at the edge

@@ -189,7 +189,7 @@ def position_to_depth(position_m: np.ndarray, hit: np.ndarray, cam: PinholeCamer
     """z-depth (m) in the camera frame from rig-frame hit points; +inf where ``hit`` is False.
     Rectified rig: every camera is axis-aligned with the rig frame. float64 (round it once,
     where it is stored: the disparity is computed from this, not from a rounded depth)."""
-    z = np.asarray(position_m)[..., 2].astype(np.float64) - cam.centre_m[2]
+    z = position_m[..., 2].astype(np.float64) - cam.centre_m[2]
     return np.where(hit & (z > 0), z, np.inf)
 
 
