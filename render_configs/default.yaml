@@ -252,7 +252,9 @@ render:
   # constant square: a point lookup) or 'bilinear' (the average over a one-projector-pixel box:
   # more blur)
   projector_filter: box
-  # largest allowed GT reprojection error
+  # largest allowed GT check error (px): the left disparity reprojected into the right view, and
+  # Mitsuba's own hit points against the pixel-centre rays of both views (on ill-conditioned
+  # triangles: 16x their float32 error, see synth.render.ground_truth)
   gt_tolerance_px: 0.01
 camera:
   sensor:

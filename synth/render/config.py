@@ -76,7 +76,9 @@ class RenderConfig(StrictModel):
         "a fronto-parallel surface: the strata tile the camera pixel, so the pixel's integral is kept and the "
         "cell edges no longer jump between samples; the default), 'nearest' (each projector pixel a constant "
         "square: a point lookup) or 'bilinear' (the average over a one-projector-pixel box: more blur)")
-    gt_tolerance_px: float = Field(0.01, gt=0, le=1.0, description="largest allowed GT reprojection error")
+    gt_tolerance_px: float = Field(0.01, gt=0, le=1.0, description="largest allowed GT check error (px): the left "
+        "disparity reprojected into the right view, and Mitsuba's own hit points against the pixel-centre rays of "
+        "both views (on ill-conditioned triangles: 16x their float32 error, see synth.render.ground_truth)")
 
     @property
     def projector_sampler_name(self) -> str:

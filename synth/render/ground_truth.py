@@ -55,8 +55,8 @@ class SurfaceHits:
     position_m: np.ndarray  # float64 [H, W, 3]; 0 where no hit
     hit: np.ndarray  # bool [H, W]
     renderer_position_m: np.ndarray  # float32 [H, W, 3]
-    rounding_px: np.ndarray  # float64 [H, W]; 0 where no hit
-    outside_triangle_px: np.ndarray  # float64 [H, W]
+    rounding_px: np.ndarray  # float32 [H, W]; 0 where no hit
+    outside_triangle_px: np.ndarray  # float32 [H, W]
     shape_index: np.ndarray  # int32 [H, W]: index into the meshes, -1 where no hit
     prim_index: np.ndarray  # int32 [H, W]: the face of that mesh, -1 where no hit
 
@@ -127,14 +127,13 @@ def surface_hits(cam: PinholeCamera, meshes, shape_index: np.ndarray, prim_index
     faces = _TriangleTable(meshes, cam.centre_m)
     tri = np.concatenate([[0], np.cumsum(n_faces)]).astype(np.int64)[shape] + prim
     o = np.asarray(cam.centre_m, dtype=np.float64)
-    dirs = pixel_rays(cam).reshape(-1, 3)
-    raw = np.asarray(renderer_position_m, dtype=np.float32).reshape(-1, 3)
+    raw = np.ascontiguousarray(renderer_position_m, dtype=np.float32).reshape(-1, 3)
     pos = np.zeros((h * w, 3), np.float64)
-    rounding = np.zeros(h * w, np.float64)
-    outside = np.zeros(h * w, np.float64)
+    rounding = np.zeros(h * w, np.float32)
+    outside = np.zeros(h * w, np.float32)
     for a in range(0, sel.size, _CHUNK):
         pix, f = sel[a : a + _CHUNK], tri[a : a + _CHUNK]
-        d = dirs[pix]
+        d = _rays(cam, pix)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = faces.plane_offset[f] / np.einsum("ij,ij->i", faces.normal[f], d)  # the ray meets the plane
             x = o + t[:, None] * d
@@ -155,8 +154,14 @@ def surface_hits(cam: PinholeCamera, meshes, shape_index: np.ndarray, prim_index
     shape_out = np.full(h * w, -1, np.int32)
     prim_out = np.full(h * w, -1, np.int32)
     shape_out[sel], prim_out[sel] = shape, prim
-    return SurfaceHits(pos.reshape(h, w, 3), hit, np.asarray(renderer_position_m, dtype=np.float32),
-                       rounding.reshape(h, w), outside.reshape(h, w), shape_out.reshape(h, w), prim_out.reshape(h, w))
+    return SurfaceHits(pos.reshape(h, w, 3), hit, raw.reshape(h, w, 3), rounding.reshape(h, w), outside.reshape(h, w),
+                       shape_out.reshape(h, w), prim_out.reshape(h, w))
+
+
+def _rays(cam: PinholeCamera, pixels: np.ndarray) -> np.ndarray:
+    """:func:`pixel_rays` of the flat pixel indices ``pixels`` (row-major), float64 [n, 3]."""
+    v, u = np.divmod(pixels, cam.width_px)
+    return np.stack([(u - cam.cx_px) / cam.fx_px, (v - cam.cy_px) / cam.fy_px, np.ones(u.shape)], axis=-1)
 
 
 class _TriangleTable:

@@ -202,7 +202,7 @@ def render_sample(
         hit = a[..., 6] > 0
         hits = surface_hits(rig.cameras[i], meshes, shape_of(a[..., 7]), np.rint(a[..., 8]).astype(np.int64), hit,
                             a[..., 0:3])
-        gts.append(camera_ground_truth(scenes["projector"], rig, i, hits, a[..., 3:6]))
+        gts.append(camera_ground_truth(scenes["projector"], rig, i, hits, np.ascontiguousarray(a[..., 3:6])))
     timing["gt_s"] = time.perf_counter() - t0
     for light in out:
         for img in out[light]:
