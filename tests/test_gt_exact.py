@@ -258,34 +258,64 @@ def test_check_catches_a_wrong_camera_model(slivers, what):
     assert worst > 0.03
 
 
+def assembled(rig, meshes, gts, prim_index=None):
+    """The GT of each camera assembled anew from the GT pass's triangles for ``rig`` (the hits,
+    depth and disparity; the masks as rendered): self-consistent whatever ``rig`` is."""
+    out = []
+    for i, (cam, g) in enumerate(zip(rig.cameras, gts)):
+        prim = g.hits.prim_index if prim_index is None or i else prim_index
+        hits = surface_hits(cam, meshes, g.hits.shape_index, prim, g.hit, g.hits.renderer_position_m)
+        depth = position_to_depth(hits.position_m, g.hit, cam)
+        out.append(dataclasses.replace(g, hits=hits, position_m=hits.position_m, depth_m=depth.astype(np.float32),
+                                       disparity_px=rig.depth_to_disparity(depth)))
+    return out
+
+
 def test_check_catches_a_wrong_triangle(slivers):
-    """The neighbouring face instead of the one Mitsuba hit: the exact point lands outside it."""
+    """The GT built on the neighbouring face instead of the one Mitsuba hit: self-consistent (its
+    disparity reprojects), but the exact points land outside the faces they claim."""
     rig, spec, gts = slivers
     meshes = build_meshes(spec)
     g = gts[0]
-    wrong_prim = np.where(g.hit, (g.hits.prim_index + 1) % np.array([len(m[1]) for m in meshes])[
-        np.maximum(g.hits.shape_index, 0)], -1)
-    hits = surface_hits(rig.left, meshes, g.hits.shape_index, wrong_prim, g.hit, g.hits.renderer_position_m)
-    bad = dataclasses.replace(g, hits=hits, position_m=hits.position_m)
-    check = check_left_disparity(rig, bad, TOL_PX)
+    faces = np.array([len(m[1]) for m in meshes])[np.maximum(g.hits.shape_index, 0)]
+    wrong = assembled(rig, meshes, gts, np.where(g.hit, (g.hits.prim_index + 1) % faces, -1))
+    check = check_left_disparity(rig, wrong[0], TOL_PX, wrong[1])
+    print(check.as_dict())
+    assert check.max_error_px < TOL_PX and check.renderer_max_error_px < TOL_PX
     assert not check.passed and check.max_outside_triangle_px > 1.0
 
 
-def test_check_catches_a_renderer_camera_that_differs_from_the_rig(slivers):
+@pytest.fixture(scope="module")
+def one_triangle(spectral_inputs, tmp_path_factory):
+    """A plane at z = 1 m made of one triangle whose edges lie far outside the view (a 192x120
+    window at full-resolution fx): no pixel lies near an edge."""
+    obj = tmp_path_factory.mktemp("mesh") / "triangle.obj"
+    # wound clockwise seen from the cameras: its normal faces them
+    obj.write_text("v -3 -3 0\nv 3 -3 0\nv -3 3 0\nf 1 3 2\n", encoding="utf-8")
+    rig = build_rig(RigConfig(camera={"width_px": 192, "height_px": 120}, resolution_scale=1.0,
+                              baseline_m=SLIVER_BASELINE_M), 1280, 720)
+    plane = ShapeSpec(name="triangle", kind="mesh_file", params={"path": str(obj), "size_m": 6.0},
+                      to_world=[[1, 0, 0, 2.0], [0, 1, 0, 2.0], [0, 0, 1, 1.0], [0, 0, 0, 1]], material=MATTE,
+                      role="background")
+    spec = SceneSpec(seed=0, shapes=[plane], ambient=AmbientSpec(illuminant="D65", radiance_w_m2_sr_nm=0.0))
+    from synth.render.config import RenderConfig
+
+    r = render_sample(spec, rig, np.ones((720, 1280, 3), np.float32), spectral_inputs, RenderConfig(), 0, passes=())
+    return rig, spec, r.gt
+
+
+def test_check_catches_a_renderer_camera_that_differs_from_the_rig(one_triangle):
     """The GT assembled for a rig whose fx is 0.1 % off what Mitsuba rendered (say a wrong field
-    of view in the scene dict): the GT is self-consistent (its points lie on that rig's rays,
-    the disparity is that rig's), so only Mitsuba's own points tell, and the check fails."""
-    rig, spec, gts = slivers
-    meshes = build_meshes(spec)
+    of view in the scene dict): the GT is self-consistent (its points lie on that rig's rays, the
+    disparity is that rig's, no ray comes near an edge), so only Mitsuba's own points tell."""
+    rig, spec, gts = one_triangle
+    assert gts[0].hit.all() and gts[1].hit.all()
+    assert check_left_disparity(rig, gts[0], TOL_PX, gts[1]).passed
     wrong = dataclasses.replace(rig, cameras=tuple(dataclasses.replace(c, fx_px=c.fx_px * 1.001, fy_px=c.fy_px * 1.001)
                                                    for c in rig.cameras))
-    assembled = []
-    for cam, g in zip(wrong.cameras, gts):
-        hits = surface_hits(cam, meshes, g.hits.shape_index, g.hits.prim_index, g.hit, g.hits.renderer_position_m)
-        depth = position_to_depth(hits.position_m, g.hit, cam)
-        assembled.append(dataclasses.replace(g, hits=hits, position_m=hits.position_m, depth_m=depth.astype(np.float32),
-                                             disparity_px=wrong.depth_to_disparity(depth)))
-    check = check_left_disparity(wrong, assembled[0], TOL_PX, assembled[1])
+    gw = assembled(wrong, build_meshes(spec), gts)
+    check = check_left_disparity(wrong, gw[0], TOL_PX, gw[1])
     print(check.as_dict())
     assert check.max_error_px < 1e-4 and check.max_pixel_centre_error_px < 1e-9  # self-consistent
+    assert check.max_outside_triangle_px == 0.0
     assert not check.passed and check.renderer_max_error_px > 0.05  # 0.001·96 px at the edge

@@ -50,7 +50,8 @@ class SurfaceHits:
     pixels. +inf where the triangle has no usable plane (degenerate, or parallel to the ray): there
     ``position_m`` is the renderer's point. ``outside_triangle_px``: how far the exact point lies
     outside its triangle (0 inside): the step in the triangle's plane onto the nearest edge's
-    line, its part across the ray, in pixels at the point's depth."""
+    line, its part across the ray, in pixels at the point's depth; +inf where the ray meets the
+    plane behind the camera (that is not the triangle it hit)."""
 
     position_m: np.ndarray  # float64 [H, W, 3]; 0 where no hit
     hit: np.ndarray  # bool [H, W]
@@ -135,7 +136,8 @@ def surface_hits(cam: PinholeCamera, meshes, shape_index: np.ndarray, prim_index
         pix, f = sel[a : a + _CHUNK], tri[a : a + _CHUNK]
         d = _rays(cam, pix)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = faces.plane_offset[f] / np.einsum("ij,ij->i", faces.normal[f], d)  # the ray meets the plane
+            denom = np.einsum("ij,ij->i", faces.normal[f], d)
+            t = faces.plane_offset[f] / denom  # where the ray meets the plane
             x = o + t[:, None] * d
             # signed in-plane distances to the three edges' lines (positive inside); outside, the
             # step back onto the nearest edge's line, seen from the camera (its part across the
@@ -147,10 +149,12 @@ def surface_hits(cam: PinholeCamera, meshes, shape_index: np.ndarray, prim_index
             across = step - np.einsum("ij,ij->i", step, d_hat)[:, None] * d_hat
             out = np.linalg.norm(across, axis=1) * cam.fx_px / t
             e = FLOAT32_UNIT_ROUNDOFF * cam.fx_px * np.linalg.norm(d, axis=1) * faces.aspect[f]
-        ok = np.isfinite(t) & (t > 0) & np.isfinite(e) & np.isfinite(out)
+        plane = np.isfinite(e) & (denom != 0)  # a triangle with a plane the ray crosses
+        ok = plane & np.isfinite(t) & (t > 0) & np.isfinite(out)
         pos[pix] = np.where(ok[:, None], x, raw[pix])
-        rounding[pix] = np.where(ok, e, np.inf)
-        outside[pix] = np.where(ok, out, 0.0)
+        rounding[pix] = np.where(plane, e, np.inf)
+        # crossing behind the camera: not the triangle the ray hit (infinitely outside it)
+        outside[pix] = np.where(ok, out, np.where(plane, np.inf, 0.0))
     shape_out = np.full(h * w, -1, np.int32)
     prim_out = np.full(h * w, -1, np.int32)
     shape_out[sel], prim_out[sel] = shape, prim
