@@ -267,19 +267,44 @@ camera:
     # Exposure (integration) time, s: the fixed one, or the cap of auto exposure (the default: 50
     # ms at most).
     exposure_s: 0.05
-    # Choose the exposure per frame from the linear passes, as a camera's auto exposure does: the
-    # auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e,
-    # capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.
+    # Choose the exposure per frame from the linear passes, as a camera's auto exposure does, by
+    # the auto_exposure_metering rule over the metering region (the projector-lit pixels, the GT
+    # lit mask, where the caller gives it; else the frame), capped at exposure_s (then the gain
+    # rises up to auto_gain_max). Deterministic in the passes, so sweeps reproduce it.
     auto_exposure: true
-    # Percentile of the pixel signal that is metered.
+    # Metering rule, a key of METERING_RULES: 'lit_median' (the median raw pixel of the metering
+    # region at auto_exposure_target of full scale, shortened so that at most
+    # auto_exposure_max_saturated of the region reaches full scale: a mid-level target with a
+    # highlight limit, as a machine-vision camera's 'target brightness' with a highlight priority)
+    # or 'percentile' (the auto_exposure_percentile of the region's R, G, B signal at
+    # auto_exposure_target: the earlier rule, 99th percentile at 0.8).
+    auto_exposure_metering: lit_median
+    # Percentile of the pixel signal that the 'percentile' rule meters.
     auto_exposure_percentile: 99.0
-    # Metered signal as a fraction of saturation_e.
-    auto_exposure_target: 0.8
-    # Anti-flicker: round the metered exposure down to a whole number (at least one) of the
-    # projector's colour cycles or frames (rig.projector.sequence), so that a DLP colour sequence
-    # delivers every primary in full; 'free': any exposure (the sequence then unbalances the
-    # primaries). Fixed exposures (auto_exposure off) are used as given.
+    # Metered statistic as a fraction of the full scale (the median for 'lit_median', the
+    # percentile for 'percentile').
+    auto_exposure_target: 0.45
+    # 'lit_median': the largest fraction of the metering region whose mean signal may reach full
+    # scale (the highlight limit; shot noise adds a little).
+    auto_exposure_max_saturated: 0.01
+    # Auto gain: when the metered exposure exceeds the cap exposure_s, the analogue gain rises up
+    # to this factor (4 = 12 dB; the acA1920-40gc allows 24 dB) so that the metered level is
+    # reached at the cap; the ADC range then clips at full scale / gain (the gain_dn_per_e
+    # recorded in meta.json is the raised one). 1 = no auto gain (the default: the gain stays the
+    # calibrated one).
+    auto_gain_max: 1.0
+    # Anti-flicker: round the metered exposure down to a whole number of the projector's colour
+    # cycles or frames (rig.projector.sequence), never fewer than one, so that a DLP colour
+    # sequence delivers every primary in full; where one quantum is longer than the metered
+    # exposure, the projector's LEDs are dimmed (a drive-independent scale of the emitted light,
+    # common to both cameras; recorded as projector_led_scale) down to auto_exposure_led_min.
+    # 'free': any exposure (the sequence then unbalances the primaries; an exposure under one
+    # colour cycle is flagged in meta.json). Fixed exposures (auto_exposure off) are used as
+    # given.
     auto_exposure_sync: projector_cycle
+    # Lowest LED current (relative light of the projector) that the synchronised auto exposure may
+    # set; below it one quantum overexposes and is recorded as such.
+    auto_exposure_led_min: 0.01
     # Scale of the projector pass (projector power relative to render).
     projector_gain: 1.0
     # Scale of the ambient pass (ambient level relative to render).
@@ -429,6 +454,12 @@ ppn:
   inverse_tone: linear
   # Exponent of inverse_tone='gamma'.
   gamma: 2.2
+  # What synth generate decodes: 'isp_linear', the ISP's float linear output (before its tone
+  # curve and the 8-bit quantisation); 'image_u8', the camera's 8-bit output image (im*.png) with
+  # the ISP's tone curve inverted (inverse_tone and gamma are then the ISP's), as a real capture
+  # is decoded, so that an RGB input and a PPN input carry the same developed camera output at the
+  # same bit depth.
+  source: isp_linear
 export:
   # proj{0,1}.exr / amb{0,1}.exr for re-processing (sweeps)
   write_linear_passes: true

@@ -14,9 +14,13 @@ rig:
 render:
   projector_spp: 16
   ambient_spp: 4
+pattern:
+  # the projector's gamma inverted in the pattern file, as a careful user does (the demo preset,
+  # render_configs/default.yaml, shows the uncorrected device instead)
+  precompensate: true
 camera:
   sensor:
-    # metered per frame from the linear passes (99th percentile at 80 % of the full well),
-    # like a camera's auto exposure; 50 ms at most
+    # metered per frame from the linear passes (the median lit pixel at 45 % of full scale, at
+    # most 1 % of the lit pixels saturated), like a camera's auto exposure; 50 ms at most
     auto_exposure: true
     exposure_s: 0.05

@@ -183,7 +183,7 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
     illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
                           ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries),
-                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m))
+                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m), (rendered.gt[0].lit, rendered.gt[1].lit))
     rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
     return rendered, check, images
 

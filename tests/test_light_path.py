@@ -254,6 +254,7 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
     sensor = quiet_sensor(exposure_s=t, projector_gain=0.8, ambient_level=1.5)
     if case == "auto_exposure":
         sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync="free",
+                              auto_exposure_metering="percentile", auto_exposure_target=0.8,
                               projector_gain=0.8, ambient_level=1.5)
     setup = dataclasses.replace(setup, optics=pinhole(), sensor=sensor, isp=plain_isp())
     if case == "no_sequence":  # a library caller's set-up without a colour sequence: the gains alone
@@ -288,24 +289,28 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
         assert np.abs(share - 1).max() > 0.05  # the sequence matters in these cases
 
 
-@pytest.mark.parametrize("sync, metered_quanta, expected_quanta", [
-    ("projector_cycle", 2.6, 2),  # rounded down to whole colour cycles: every primary in full
-    ("projector_frame", 1.7, 1),  # whole frames
-    ("projector_cycle", 0.9, 1),  # up to one cycle: the metered percentile stays within the well
-    ("projector_cycle", 0.5, None),  # too short to synchronise: as metered, the sequence unbalances
-    ("free", 2.6, None),
+@pytest.mark.parametrize("sync, metered_quanta, expected_quanta, expected_led", [
+    ("projector_cycle", 2.6, 2, 1.0),  # rounded down to whole colour cycles: every primary in full
+    ("projector_frame", 1.7, 1, 1.0),  # whole frames
+    ("projector_cycle", 0.9, 1, 0.9),  # under one cycle: one cycle, the LEDs dimmed to 0.9
+    ("projector_cycle", 0.5, 1, 0.5),  # ... and to 0.5: never shorter than one cycle
+    ("free", 2.6, None, 1.0),
+    ("free", 0.5, None, 1.0),  # free-running: as metered, the sequence unbalances, flagged
 ])
-def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta):
-    """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (the 99th percentile of
-    the average light at 0.8 of the well) becomes n quanta, n = floor(t_m / q) (or 1 while
-    t_m >= 0.8 q), q a colour cycle or a frame of the projector; the raw DN then carries each
-    primary's share at that exposure (1 for whole cycles)."""
+def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta, expected_led):
+    """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (here the 99th
+    percentile of the average light at 0.8 of the well) becomes n >= 1 quanta, n = floor(t_m / q),
+    q a colour cycle or a frame of the projector; where t_m < q the projector's LEDs are dimmed to
+    s = t_m / q (the percentile of s·P is linear in s, no ambient), so one quantum meters exactly;
+    the raw DN then carries each primary's share at that exposure (1 for whole cycles) times s.
+    A free-running exposure under one cycle stays, flagged ``below_one_cycle``."""
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05",
                                                      f"rig.projector.response.gain={list(DEVICE_GAIN)}"]))
     setup = ctx.camera_setups()[0]
     seq, cam = setup.sequence, setup.camera
     q = seq.cycle_s if sync != "projector_frame" else 1.0 / seq.frame_rate_hz
-    sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync=sync)
+    sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync=sync,
+                          auto_exposure_metering="percentile", auto_exposure_target=0.8)
     setup = dataclasses.replace(setup, optics=pinhole(), sensor=sensor, isp=plain_isp())
     etendue = (cam.pixel_pitch_um * 1e-6) ** 2 * math.pi * 0.9 / 64.0
     t_m = metered_quanta * q
@@ -314,12 +319,17 @@ def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_qua
     prims = _primaries(cam, peak)
     t = t_m if expected_quanta is None else expected_quanta * q
     share = dlp_gains_reference(seq.segments, seq.frame_rate_hz, seq.cycles_per_frame, t, 0.37)
-    light = np.einsum("k,khwc->hwc", np.asarray(DEVICE_GAIN) * share, prims.astype(np.float64))
+    light = expected_led * np.einsum("k,khwc->hwc", np.asarray(DEVICE_GAIN) * share, prims.astype(np.float64))
     ref = _reference_raw(light, sensor, cam.pixel_pitch_um, 4.0, 0.9, t)
     out = develop_camera(prims.sum(axis=0), np.zeros_like(prims[0]), setup, PpnConfig(), "D65",
                          np.random.default_rng(0), prims, 0.37)
-    assert out.info["sensor"]["exposure_s_used"] == pytest.approx(t, rel=1e-6)
+    info = out.info["sensor"]
+    assert info["exposure_s_used"] == pytest.approx(t, rel=1e-6)
+    assert info["projector_led_scale"] == pytest.approx(expected_led, rel=1e-5)
     assert np.abs(out.raw_u16.astype(np.float64) - ref).max() <= 1.0
+    assert info["colour_cycle"]["below_one_cycle"] == (t < seq.cycle_s * (1 - 1e-9))
+    if sync != "free":
+        assert info["exposure_s_used"] >= q * (1 - 1e-9)
     if expected_quanta is not None and sync == "projector_cycle":
         np.testing.assert_allclose(share, 1.0, atol=1e-9)
 

@@ -428,7 +428,8 @@ def test_auto_exposure_meters_the_percentile_and_is_invariant_to_brightness():
     rng = np.random.default_rng(1)
     proj = (rng.random((64, 64, 3)) * 3e17).astype(np.float32)
     amb = np.full((64, 64, 3), 2e16, np.float32)
-    cfg = SensorConfig(auto_exposure=True, exposure_s=10.0, noise=False)
+    cfg = SensorConfig(auto_exposure=True, exposure_s=10.0, noise=False, auto_exposure_metering="percentile",
+                       auto_exposure_target=0.8)
     c1, info1 = auto_exposed(proj, amb, cfg, ETENDUE)
     e1 = passes_to_electrons(proj, amb, c1, ETENDUE)
     assert np.percentile(e1, 99.0) == pytest.approx(0.8 * cfg.saturation_e, rel=1e-4)

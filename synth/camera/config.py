@@ -54,19 +54,43 @@ class SensorConfig(StrictModel):
                               "auto exposure (the default: 50 ms at most).")
     auto_exposure: bool = Field(
         True,
-        description="Choose the exposure per frame from the linear passes, as a camera's auto exposure does: "
-        "the auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e, "
-        "capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.",
+        description="Choose the exposure per frame from the linear passes, as a camera's auto exposure does, by "
+        "the auto_exposure_metering rule over the metering region (the projector-lit pixels, the GT lit mask, "
+        "where the caller gives it; else the frame), capped at exposure_s (then the gain rises up to "
+        "auto_gain_max). Deterministic in the passes, so sweeps reproduce it.",
     )
-    auto_exposure_percentile: float = Field(99.0, gt=0, le=100, description="Percentile of the pixel signal that is metered.")
-    auto_exposure_target: float = Field(0.8, gt=0, le=1, description="Metered signal as a fraction of saturation_e.")
+    auto_exposure_metering: RegistryName("synth.camera.sensor:METERING_RULES") = Field(
+        "lit_median",
+        description="Metering rule, a key of METERING_RULES: 'lit_median' (the median raw pixel of the metering "
+        "region at auto_exposure_target of full scale, shortened so that at most auto_exposure_max_saturated of "
+        "the region reaches full scale: a mid-level target with a highlight limit, as a machine-vision camera's "
+        "'target brightness' with a highlight priority) or 'percentile' (the auto_exposure_percentile of the "
+        "region's R, G, B signal at auto_exposure_target: the earlier rule, 99th percentile at 0.8).")
+    auto_exposure_percentile: float = Field(99.0, gt=0, le=100, description="Percentile of the pixel signal that "
+                                            "the 'percentile' rule meters.")
+    auto_exposure_target: float = Field(0.45, gt=0, le=1, description="Metered statistic as a fraction of the full "
+                                        "scale (the median for 'lit_median', the percentile for 'percentile').")
+    auto_exposure_max_saturated: float = Field(
+        0.01, ge=0, lt=0.5, description="'lit_median': the largest fraction of the metering region whose mean "
+        "signal may reach full scale (the highlight limit; shot noise adds a little).")
+    auto_gain_max: float = Field(
+        1.0, ge=1.0, le=64.0, description="Auto gain: when the metered exposure exceeds the cap exposure_s, the "
+        "analogue gain rises up to this factor (4 = 12 dB; the acA1920-40gc allows 24 dB) so that the metered "
+        "level is reached at the cap; the ADC range then clips at full scale / gain (the gain_dn_per_e recorded "
+        "in meta.json is the raised one). 1 = no auto gain (the default: the gain stays the calibrated one).")
     auto_exposure_sync: Literal["free", "projector_cycle", "projector_frame"] = Field(
         "projector_cycle",
-        description="Anti-flicker: round the metered exposure down to a whole number (at least one) of the "
-        "projector's colour cycles or frames (rig.projector.sequence), so that a DLP colour sequence delivers "
-        "every primary in full; 'free': any exposure (the sequence then unbalances the primaries). Fixed "
-        "exposures (auto_exposure off) are used as given.",
+        description="Anti-flicker: round the metered exposure down to a whole number of the projector's colour "
+        "cycles or frames (rig.projector.sequence), never fewer than one, so that a DLP colour sequence delivers "
+        "every primary in full; where one quantum is longer than the metered exposure, the projector's LEDs are "
+        "dimmed (a drive-independent scale of the emitted light, common to both cameras; recorded as "
+        "projector_led_scale) down to auto_exposure_led_min. 'free': any exposure (the sequence then unbalances "
+        "the primaries; an exposure under one colour cycle is flagged in meta.json). Fixed exposures "
+        "(auto_exposure off) are used as given.",
     )
+    auto_exposure_led_min: float = Field(
+        0.01, gt=0, le=1, description="Lowest LED current (relative light of the projector) that the synchronised "
+        "auto exposure may set; below it one quantum overexposes and is recorded as such.")
     projector_gain: float = Field(
         1.0, ge=0, description="Scale of the projector pass (projector power relative to render)."
     )
@@ -171,6 +195,12 @@ class SensorConfig(StrictModel):
     def full_scale_dn(self) -> int:
         """Largest raw value, 2^bits - 1, DN."""
         return 2**self.bit_depth - 1
+
+    @property
+    def full_scale_e(self) -> float:
+        """Mean electrons that reach full scale: the full well, or the ADC range above the black level
+        at the gain, whichever is smaller (equal at the default gain)."""
+        return min(self.saturation_e, (self.full_scale_dn - self.black_level_dn) / self.gain_dn_per_e)
 
 
 class IspConfig(StrictModel):

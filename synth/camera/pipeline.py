@@ -116,11 +116,16 @@ def develop_camera(
     primaries: np.ndarray | None = None,
     start_phase: float = 0.0,
     depth_m: np.ndarray | None = None,
+    meter_mask: np.ndarray | None = None,
+    led_scale: float | None = None,
 ) -> CameraImages:
     """One camera: linear passes (QE-weighted photon radiance, [H, W, 3], the ideal rectified
     image; ``primaries``: the projector pass split by primary, [3, H, W, 3]) -> optical image on
     the raw sensor (with the projector's per-primary gains for this exposure) -> raw -> ISP linear
-    RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``).
+    RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``);
+    ``meter_mask``: the auto exposure's metering region (the GT lit mask [H, W]; None: the frame);
+    ``led_scale``: the projector's LED current (None: chosen for this camera alone, see
+    :func:`synth.camera.sensor.simulate_raw`; :func:`develop_pair` chooses it for both).
 
     PPN runs on the rectified linear output of the ISP (before the tone curve), which is where
     the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes; with
@@ -130,7 +135,8 @@ def develop_camera(
     lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
     gains = setup.primary_gains(start_phase)
     raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr, lens, primaries, gains,
-                               setup.exposure_quantum_s)
+                               setup.exposure_quantum_s, meter_mask, led_scale)
+    s_info["colour_cycle"] = colour_cycle_record(setup, s_info["exposure_s_used"])
     if gains is not None:
         s_info["projector_sequence"] = {"start_phase": start_phase, "model": setup.sequence.model if setup.sequence else None,
                                         "device_gain": list(setup.projector_gain)}
@@ -154,6 +160,40 @@ def develop_camera(
     return CameraImages(raw, rgb_u8, linear, p, p_u8, info)
 
 
+def colour_cycle_record(setup: CameraSetup, exposure_s: float) -> dict[str, Any] | None:
+    """How the exposure relates to the projector's colour cycle (None without a time-multiplexed
+    sequence): its length in cycles, and ``below_one_cycle`` (an exposure shorter than one colour
+    cycle sees the primaries unbalanced: allowed free-running, flagged here and by ``synth stats``)."""
+    seq = setup.sequence
+    if seq is None or seq.model == "continuous":
+        return None
+    cycles = exposure_s / seq.cycle_s
+    return {"cycle_s": seq.cycle_s, "cycles": cycles, "below_one_cycle": bool(cycles < 1.0 - 1e-9),
+            "sync": setup.sensor.auto_exposure_sync if setup.sensor.auto_exposure else "fixed exposure"}
+
+
+def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetup, meter_mask: np.ndarray | None = None,
+                     depth_m: np.ndarray | None = None) -> float:
+    """The projector LED current this camera's synchronised auto exposure needs
+    (:func:`synth.camera.sensor.led_scale_for_quantum` on the optical images of the projector and
+    ambient light); 1 without auto exposure or an anti-flicker quantum."""
+    from synth.camera.sensor import led_scale_for_quantum, passes_to_electrons
+
+    q = setup.exposure_quantum_s
+    if q is None or proj is None:
+        return 1.0
+    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
+    per_second = setup.sensor.model_copy(update={"exposure_s": 1.0})
+
+    def image(p: np.ndarray | None, a: np.ndarray | None) -> np.ndarray | None:
+        if p is None and a is None:
+            return None
+        r = passes_to_electrons(p, a, per_second, setup.etendue_m2_sr)
+        return optical_image(r, plan, depth_m) if plan.forms_image else r
+
+    return led_scale_for_quantum(image(proj, None), image(None, amb), setup.sensor, q, meter_mask)
+
+
 def develop_pair(
     proj: tuple[np.ndarray, np.ndarray],
     amb: tuple[np.ndarray, np.ndarray],
@@ -163,18 +203,24 @@ def develop_pair(
     sample_seed: int,
     primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
     depths: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+    meter_masks: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
 ) -> tuple[CameraImages, CameraImages]:
     """Both cameras, in two threads: numpy's random generators, OpenCV and most numpy kernels
     release the GIL, and each camera has its own generator, so the result does not depend on
     the threading (same arrays as a sequential run). Both exposures start at the same phase of
-    the projector's colour sequence (:func:`sequence_start_phase`)."""
+    the projector's colour sequence (:func:`sequence_start_phase`). One projector lights both
+    cameras: its LED current is the lower of the two cameras' needs (:func:`camera_led_scale`),
+    so that neither synchronised exposure is shorter than one quantum. ``meter_masks``: the
+    cameras' metering regions (the GT lit masks; None: the frame)."""
     from concurrent.futures import ThreadPoolExecutor
 
     phase = sequence_start_phase(sample_seed, setups[0].sequence)
 
-    def one(i: int) -> CameraImages:
-        return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
-                              primaries[i], phase, depths[i])
-
     with ThreadPoolExecutor(max_workers=2) as pool:
+        led = min(pool.map(lambda i: camera_led_scale(proj[i], amb[i], setups[i], meter_masks[i], depths[i]), range(2)))
+
+        def one(i: int) -> CameraImages:
+            return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
+                                  primaries[i], phase, depths[i], meter_masks[i], led)
+
         return tuple(pool.map(one, range(2)))  # type: ignore[return-value]

@@ -393,6 +393,8 @@ def simulate_raw(
     primaries: FloatArray | None = None,
     primary_gains: Callable[[float], np.ndarray] | None = None,
     exposure_quantum_s: float | None = None,
+    meter_mask: np.ndarray | None = None,
+    led_scale: float | None = None,
 ) -> tuple[U16Array, dict[str, Any]]:
     """Linear passes -> raw Bayer DN for one camera and one frame.
 
@@ -419,23 +421,40 @@ def simulate_raw(
     exposure_quantum_s
         The anti-flicker quantum of auto exposure (a colour cycle or frame of the projector, see
         ``auto_exposure_sync``); None: any exposure.
+    meter_mask
+        bool [H, W]: the metering region (the projector-lit pixels); None or empty: the frame. The
+        usability figures of ``info`` (median level, saturated fraction) are taken over it too.
+    led_scale
+        The projector's LED current (relative light, scales ``proj`` and ``primaries``); None:
+        with auto exposure and a quantum, chosen here (:func:`led_scale_for_quantum`) so that one
+        quantum is not longer than the metered exposure; else 1.
 
     Returns
     -------
     (raw uint16 [H, W] DN, info) where ``info`` records the parameters for meta.json.
     """
     metered: dict[str, Any] = {}
+    lens = optics if optics is not None else (lambda r: r)
+    per_second = cfg.model_copy(update={"exposure_s": 1.0})
+    if led_scale is None:
+        led_scale = 1.0
+        if cfg.auto_exposure and exposure_quantum_s is not None:
+            led_scale = led_scale_for_quantum(lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr)) if proj is not None else None,
+                                              lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr)) if amb is not None else None,
+                                              cfg, exposure_quantum_s, meter_mask)
+    if led_scale != 1.0:
+        k = np.float32(led_scale)
+        proj = None if proj is None else np.asarray(proj, np.float32) * k
+        primaries = None if primaries is None else np.asarray(primaries, np.float32) * k
     if optics is None and primary_gains is None:
         if cfg.auto_exposure:
-            cfg, metered = auto_exposed(proj, amb, cfg, etendue_m2_sr)
+            cfg, metered = auto_exposed(proj, amb, cfg, etendue_m2_sr, exposure_quantum_s, meter_mask)
         e_rgb = passes_to_electrons(proj, amb, cfg, etendue_m2_sr)
     else:
-        lens = optics if optics is not None else (lambda r: r)
-        per_second = cfg.model_copy(update={"exposure_s": 1.0})
         rate = passes_to_electrons(proj, amb, per_second, etendue_m2_sr)
         image = lens(rate)
         if cfg.auto_exposure:
-            cfg, metered = metered_exposure(image, cfg, exposure_quantum_s)
+            cfg, metered = metered_exposure(image, cfg, exposure_quantum_s, meter_mask)
         if primary_gains is not None:
             if primaries is None:
                 raise ConfigError("simulate_raw: per-primary gains need the projector pass split by primary")
@@ -459,39 +478,154 @@ def simulate_raw(
         "mean_signal_e": float(mosaic.mean(dtype=np.float64)),
         "saturated_fraction": float(np.count_nonzero(raw >= cfg.full_scale_dn) / raw.size),
         "exposure_s_used": cfg.exposure_s,
+        "projector_led_scale": float(led_scale),
+        "usability": raw_usability(raw, cfg, meter_mask),
         **metered,
     }
     return raw, info
 
 
-def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None = None) -> tuple[SensorConfig, dict[str, Any]]:
-    """The config with the exposure auto exposure chooses for a mean electron rate [H, W, 3]
-    (e-/s, before the channel crosstalk): the ``auto_exposure_percentile`` of the crosstalked rate
-    lands at ``auto_exposure_target`` of the full well, capped at ``cfg.exposure_s``; with
-    ``quantum_s`` (anti-flicker, ``auto_exposure_sync``) rounded down to a whole number of quanta
-    when it spans at least one."""
-    metered_rate = float(np.percentile(apply_crosstalk(rate, cfg), cfg.auto_exposure_percentile))
-    t = cfg.exposure_s
-    if metered_rate > 0:
-        t = min(cfg.exposure_s, cfg.auto_exposure_target * cfg.saturation_e / metered_rate)
-    info = {"metered_e_per_s": metered_rate, "exposure_s": t, "cap_s": cfg.exposure_s}
+def raw_usability(raw: np.ndarray, cfg: SensorConfig, region_mask: np.ndarray | None = None) -> dict[str, Any]:
+    """How usable a raw frame is over a region (the lit pixels; None: the frame): the median pixel
+    as a fraction of the range above the black level (``median_level``), the fraction at full scale
+    (``saturated_fraction``) and the region's size. What ``synth stats`` reports per sample."""
+    region = metering_region(region_mask, raw.shape[:2])
+    v = raw[region].astype(np.float64)
+    span = float(cfg.full_scale_dn - cfg.black_level_dn)
+    return {"region": "lit" if region_mask is not None and np.any(region_mask) else "frame",
+            "pixels": int(v.size),
+            "median_level": float((np.median(v) - cfg.black_level_dn) / span) if v.size else float("nan"),
+            "saturated_fraction": float(np.count_nonzero(v >= cfg.full_scale_dn) / v.size) if v.size else float("nan")}
+
+
+# ------------------------------------------------------------------------------------------
+# Auto exposure
+# ------------------------------------------------------------------------------------------
+
+
+def metering_region(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
+    """bool [H, W] of the metered pixels: ``mask`` (nearest-resampled to ``shape`` when its grid
+    differs), or every pixel when it is None or empty."""
+    if mask is None or not np.any(mask):
+        return np.ones(shape, dtype=bool)
+    m = np.asarray(mask, dtype=bool)
+    if m.shape != tuple(shape):
+        rows = np.minimum((np.arange(shape[0]) + 0.5) * m.shape[0] / shape[0], m.shape[0] - 1).astype(np.intp)
+        cols = np.minimum((np.arange(shape[1]) + 0.5) * m.shape[1] / shape[1], m.shape[1] - 1).astype(np.intp)
+        m = m[np.ix_(rows, cols)]
+    return m
+
+
+MeteringFn = Callable[[np.ndarray, np.ndarray, SensorConfig], float]
+#: ``fn(rgb, channel, cfg) -> exposure_s``: the exposure (at the current gain, uncapped; inf without
+#: signal) that the rule chooses for the metered pixels' mean electron rates ``rgb`` [N, 3] (e-/s,
+#: after the channel crosstalk) whose Bayer channel is ``channel`` [N]; full scale is
+#: ``cfg.full_scale_e``.
+METERING_RULES: Registry[MeteringFn] = Registry("auto exposure metering rule")
+
+
+def _time_for(fraction_e: float, rate: float) -> float:
+    return fraction_e / rate if rate > 0 else math.inf
+
+
+@METERING_RULES.register("percentile")
+def _meter_percentile(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig) -> float:
+    return _time_for(cfg.auto_exposure_target * cfg.full_scale_e, float(np.percentile(rgb, cfg.auto_exposure_percentile)))
+
+
+@METERING_RULES.register("lit_median")
+def _meter_lit_median(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig) -> float:
+    """The median of the raw pixels (each its own Bayer channel) at ``auto_exposure_target`` of full
+    scale, but no longer than puts the ``1 - auto_exposure_max_saturated`` quantile at full scale."""
+    px = rgb[np.arange(rgb.shape[0]), channel].astype(np.float64)
+    mid = _time_for(cfg.auto_exposure_target * cfg.full_scale_e, float(np.median(px)))
+    high = _time_for(cfg.full_scale_e, float(np.quantile(px, 1.0 - cfg.auto_exposure_max_saturated)))
+    return min(mid, high)
+
+
+def _metered_pixels(rate: np.ndarray, cfg: SensorConfig, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    region = metering_region(mask, rate.shape[:2])
+    return apply_crosstalk(rate, cfg)[region], bayer_channel_index(cfg.bayer_pattern, rate.shape[:2])[region]
+
+
+def _rule(cfg: SensorConfig) -> MeteringFn:
+    return METERING_RULES.get_method(cfg.auto_exposure_metering, key="camera.sensor.auto_exposure_metering")
+
+
+def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None = None,
+                     meter_mask: np.ndarray | None = None) -> tuple[SensorConfig, dict[str, Any]]:
+    """The config with the exposure (and gain) auto exposure chooses for a mean electron rate
+    [H, W, 3] (e-/s, before the channel crosstalk) over the metering region ``meter_mask``:
+
+    * ``t_m``: the ``auto_exposure_metering`` rule (:data:`METERING_RULES`);
+    * the exposure is ``min(t_m, exposure_s)``; where ``t_m`` exceeds the cap, the gain rises by
+      ``t_m / t`` up to ``auto_gain_max`` (the rule's full scale shrinks with it);
+    * with ``quantum_s`` (anti-flicker, ``auto_exposure_sync``) rounded down to a whole number of
+      quanta, never fewer than one: a metered exposure under one quantum is overexposed by
+      ``q / t_m`` (recorded; the caller dims the projector first, :func:`led_scale_for_quantum`).
+    """
+    rgb, channel = _metered_pixels(rate, cfg, meter_mask)
+    t_m = _rule(cfg)(rgb, channel, cfg)
+    t = min(cfg.exposure_s, t_m)
+    info: dict[str, Any] = {"rule": cfg.auto_exposure_metering, "metered_exposure_s": t_m if math.isfinite(t_m) else None,
+                            "exposure_s": t, "cap_s": cfg.exposure_s, "metered_px": int(channel.size)}
     if quantum_s is not None:
-        # whole quanta, rounded down (never above the cap or the metered exposure), or up to one
-        # quantum while that keeps the metered percentile within the full well; a shorter
-        # exposure cannot be synchronised and stays as metered (the sequence then unbalances the
-        # primaries)
-        n = math.floor(t / quantum_s + 1e-9)
-        if n == 0 and t >= quantum_s * cfg.auto_exposure_target and quantum_s <= cfg.exposure_s:
-            n = 1  # one quantum keeps the metered percentile within the full well
-        if n >= 1:
-            t = n * quantum_s
-        info.update({"exposure_s": t, "sync_quantum_s": quantum_s, "sync_quanta": n})
-    return cfg.model_copy(update={"exposure_s": t}), {"auto_exposure": info}
+        n = max(1, math.floor(t / quantum_s + 1e-9))
+        if n * quantum_s > cfg.exposure_s and quantum_s <= cfg.exposure_s:
+            n = math.floor(cfg.exposure_s / quantum_s + 1e-9)
+        t = n * quantum_s
+        info.update({"exposure_s": t, "sync_quantum_s": quantum_s, "sync_quanta": n,
+                     "overexposure_factor": max(1.0, t / t_m) if t_m > 0 else None})
+    gain = 1.0
+    if math.isfinite(t_m) and t_m > cfg.exposure_s and cfg.auto_gain_max > 1.0:
+        gain = float(min(cfg.auto_gain_max, t_m / t))
+    info["gain_factor"] = gain
+    update: dict[str, Any] = {"exposure_s": t}
+    if gain != 1.0:
+        update["gain_dn_per_e"] = cfg.gain_dn_per_e * gain
+    return cfg.model_copy(update=update), {"auto_exposure": info}
 
 
-def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig,
-                 etendue_m2_sr: float) -> tuple[SensorConfig, dict[str, Any]]:
-    """The config with the metered exposure: ``auto_exposure_percentile`` of the mean electron
-    rate (after the channel crosstalk) times the exposure equals ``auto_exposure_target`` of the
-    full well, capped at ``cfg.exposure_s``. A function of the passes only (no noise)."""
-    return metered_exposure(passes_to_electrons(proj, amb, cfg.model_copy(update={"exposure_s": 1.0}), etendue_m2_sr), cfg)
+def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | None, cfg: SensorConfig,
+                          quantum_s: float, meter_mask: np.ndarray | None = None) -> float:
+    """The LED current ``s`` (relative light of the projector, in [``auto_exposure_led_min``, 1])
+    at which the metered exposure of ``s·P + A`` is one anti-flicker quantum: 1 where the full
+    light already meters at least ``quantum_s``, else the largest ``s`` whose metered exposure is
+    at least one quantum (bisection; the rule is monotone in the light), or the minimum current
+    (the ambient alone is too bright for one quantum). ``proj_rate``, ``amb_rate``: mean electron
+    rates [H, W, 3] behind the lens (either may be None). A DLP's LED current scales the emitted
+    light of every primary alike, whatever the drive, so the pattern and its phase are unchanged."""
+    ref = proj_rate if proj_rate is not None else amb_rate
+    if ref is None:
+        raise ConfigError("led_scale_for_quantum: give at least one of proj_rate, amb_rate")
+    zero = np.zeros((1, 3))
+    p, channel = _metered_pixels(proj_rate, cfg, meter_mask) if proj_rate is not None else (zero, None)
+    a, channel_a = _metered_pixels(amb_rate, cfg, meter_mask) if amb_rate is not None else (zero, None)
+    channel = channel if channel is not None else channel_a
+    rule = _rule(cfg)
+
+    def t_of(s: float) -> float:
+        return rule(s * p + a, channel, cfg)
+
+    if t_of(1.0) >= quantum_s or proj_rate is None:
+        return 1.0
+    lo = cfg.auto_exposure_led_min
+    if t_of(lo) < quantum_s:
+        return float(lo)
+    hi = 1.0  # t_of(lo) >= q > t_of(hi)
+    for _ in range(40):
+        mid = math.sqrt(lo * hi)
+        if t_of(mid) >= quantum_s:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1.0 + 1e-6:
+            break
+    return float(lo)
+
+
+def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float,
+                 quantum_s: float | None = None, meter_mask: np.ndarray | None = None) -> tuple[SensorConfig, dict[str, Any]]:
+    """:func:`metered_exposure` of the passes' mean electron rate (an ideal lens, no noise)."""
+    return metered_exposure(passes_to_electrons(proj, amb, cfg.model_copy(update={"exposure_s": 1.0}), etendue_m2_sr), cfg,
+                            quantum_s, meter_mask)

@@ -619,6 +619,7 @@ class SampleInputs:
     nonoccluded: np.ndarray
     primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # projector pass per primary
     depths: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # GT z-depth (defocus: depth)
+    lit: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # GT lit masks (the auto exposure's metering region)
 
 
 def read_sample_inputs(folder: Path) -> SampleInputs:
@@ -639,6 +640,7 @@ def read_sample_inputs(folder: Path) -> SampleInputs:
         read_pfm(folder / "disp0.pfm"), read_png(folder / "mask0nocc.png") > 127,
         (passes["proj", 0].primaries, passes["proj", 1].primaries),
         tuple(read_exr(folder / f"depth{i}.exr")["Z"] for i in (0, 1)),
+        tuple(read_png(folder / f"mask{i}lit.png") > 127 for i in (0, 1)),
     )
 
 
@@ -678,7 +680,7 @@ def develop_variant_sample(
     illum = resolve_illuminant(cfg.camera.wb_illuminant, inputs.illuminant_ambient, ctx.projector_white)
     setups = ctx.camera_setups()
     images = develop_pair(inputs.projector, inputs.ambient, setups, cfg.ppn, illum, inputs.seed, inputs.primaries,
-                          inputs.depths)
+                          inputs.depths, inputs.lit)
     t1 = time.perf_counter()
     final = samples_dir / sample_name(inputs.index)
     try:

@@ -108,7 +108,7 @@ def develop_sample(
     """Left and right uint8 [H, W, 3] images of ``cfg.output`` and the drawn parameters."""
     from synth.camera.pipeline import develop_pair, resolve_illuminant
     from synth.pipeline import context_for
-    from synth.io import read_exr
+    from synth.io import read_exr, read_png
     from synth.io.passes import read_pass
     from synth.scene.spec import load_scene
 
@@ -128,6 +128,7 @@ def develop_sample(
     cams = develop_pair((passes["proj0"].total, passes["proj1"].total), (passes["amb0"].total, passes["amb1"].total),
                         ctx.camera_setups(), gcfg.ppn, illum, noise_seed,
                         (passes["proj0"].primaries, passes["proj1"].primaries),
-                        tuple(read_exr(folder / f"depth{i}.exr")["Z"] for i in (0, 1)))
+                        tuple(read_exr(folder / f"depth{i}.exr")["Z"] for i in (0, 1)),
+                        tuple(read_png(folder / f"mask{i}lit.png") > 127 for i in (0, 1)))
     pick = (lambda c: c.ppn_u8) if cfg.output == "ppn" else (lambda c: c.rgb_u8)
     return pick(cams[0]), pick(cams[1]), {"params": values, "noise_seed": noise_seed}
