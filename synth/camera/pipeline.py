@@ -149,11 +149,13 @@ def develop_camera(
         p = ppn(linear, ppn_cfg)
         ppn_input = "isp linear output (before tone curve), rectified"
     p_u8 = ppn_to_u8(p, ppn_cfg.encoding, ppn_cfg.modulation_full_scale)
+    lit = None if meter_mask is None or not np.any(meter_mask) or np.shape(meter_mask) != p.mask.shape else meter_mask
     info = {
         "optics": plan.info(),
         "sensor": s_info,
         "isp": i_info,
-        "ppn": {**p.info(), "encoding": ppn_cfg.encoding, "input": ppn_input,
+        "ppn": {**p.info(), "valid_fraction_lit": None if lit is None else float(p.mask[lit].mean()),
+                "encoding": ppn_cfg.encoding, "input": ppn_input,
                 "config": ppn_cfg.model_dump(mode="json")},
         "illuminant_for_wb_ccm": str(illuminant),
     }
