@@ -221,3 +221,45 @@ def test_one_projector_lights_both_cameras_with_the_lower_led_current():
     assert sl["exposure_s_used"] / q == pytest.approx(round(sl["exposure_s_used"] / q), abs=1e-9)
     assert sr["usability"]["median_level"] == pytest.approx(0.45, abs=0.01)
     assert not sl["colour_cycle"]["below_one_cycle"] and not sr["colour_cycle"]["below_one_cycle"]
+
+
+# --------------------------------------------------------------------------------------------
+# synth stats: usability
+# --------------------------------------------------------------------------------------------
+
+
+def _fake_sample(root, index: int, level: float, sat: float, exposure_s: float, gains=(1.0, 1.0, 1.0), led=1.0):
+    import json
+
+    d = root / "samples" / f"{index:06d}"
+    d.mkdir(parents=True)
+    cam = {"sensor": {"exposure_s_used": exposure_s, "projector_led_scale": led, "projector_primary_gains": list(gains),
+                      "usability": {"region": "lit", "pixels": 100, "median_level": level, "saturated_fraction": sat},
+                      "colour_cycle": {"cycle_s": 1 / 240, "cycles": exposure_s * 240, "below_one_cycle": exposure_s * 240 < 1}},
+           "ppn": {"valid_fraction": 0.5, "valid_fraction_lit": 0.9}}
+    (d / "meta.json").write_text(json.dumps({"index": index, "cameras": [cam, cam]}))
+
+
+def test_usability_statistics_name_dark_saturated_and_short_samples(tmp_path):
+    from synth.dataset.usability_stats import format_usability, usability_statistics
+
+    _fake_sample(tmp_path, 0, 0.40, 0.001, 2 / 240)
+    _fake_sample(tmp_path, 1, 0.05, 0.000, 1 / 240, led=0.5)  # dark
+    _fake_sample(tmp_path, 2, 0.50, 0.050, 3 / 240)  # saturated
+    _fake_sample(tmp_path, 3, 0.35, 0.000, 0.5 / 240, gains=(1.3, 0.8, 1.0))  # free-running, under a cycle
+    st = usability_statistics(tmp_path)
+    w = "\n".join(st["warnings"])
+    assert "000001/cam0" in w and "000001/cam1" in w and "dark" in st["warnings"][0]
+    assert "saturated" in st["warnings"][1] and "000002/cam0" in st["warnings"][1] and "000001" not in st["warnings"][1]
+    assert "colour cycle" in st["warnings"][2] and "000003/cam1" in st["warnings"][2] and "000000" not in st["warnings"][2]
+    h = st["histograms"]["median_lit_level"]
+    assert h["num"] == 8 and sum(h["counts"]) == 8 and h["edges"][0] == 0.0 and h["edges"][-1] == 1.0
+    assert h["counts"][0] == 2 and h["counts"][4] == 2 and h["counts"][5] == 2 and h["counts"][3] == 2
+    assert st["summary"]["median_lit_level_ge_0p25"] == 0.75
+    c3 = st["samples"][3]["cameras"][0]
+    assert c3["primary_gain_spread"] == pytest.approx(1.3 / 0.8) and c3["below_one_cycle"]
+    assert st["samples"][1]["cameras"][1]["projector_led_scale"] == 0.5
+    assert st["samples"][0]["cameras"][0]["ppn_valid_lit_fraction"] == 0.9
+    text = format_usability(st)
+    assert "BELOW ONE CYCLE" in text and "median_lit_level" in text
+    assert usability_statistics(tmp_path, dark_level=0.01, max_saturated=0.1)["warnings"][0].startswith("2 image(s) exposed")

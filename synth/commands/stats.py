@@ -1,6 +1,8 @@
-"""``synth stats DATASET``: scene distributions (shapes, materials, ambient light) and the
+"""``synth stats DATASET``: scene distributions (shapes, materials, ambient light), the
 disparity and depth histograms of a dataset's ground truth, with a warning when the disparity
-exceeds what common stereo networks search."""
+exceeds what common stereo networks search, and the images' usability (exposure, median lit level,
+saturation, PPN-valid fraction, the primaries' gains; :mod:`synth.dataset.usability_stats`), with
+a warning naming the dark, saturated or under-one-colour-cycle samples."""
 
 from __future__ import annotations
 
@@ -20,7 +22,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "materials (kind, reflectance source, albedo class, metal, texture) and ambient light (illuminant, "
         "setup, ambient/projector ratio); then the histograms of the left GT disparity (px) and depth (m) over "
         "all finite pixels. When the disparity exceeds --network-max-disp (IGEV-Stereo and RAFT-Stereo: 192 px), "
-        "a warning names the remedies: `synth export --scale` or the network's max-disparity setting.",
+        "a warning names the remedies: `synth export --scale` or the network's max-disparity setting. Then the "
+        "images' usability per sample and camera (exposure, LED current, gain, the primaries' gains, median lit "
+        "level, saturated lit fraction, PPN-valid lit fraction), their histograms, and a warning naming the dark "
+        "(--dark-level) and saturated (--max-saturated) samples and those exposed under one colour cycle.",
     )
     p.add_argument("dataset", type=Path, help="dataset folder (with samples/NNNNNN/), a sweep variant included")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
@@ -29,6 +34,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "empty, or an earlier `synth stats` output, replaced whole)")
     p.add_argument("--network-max-disp", metavar="PX", type=float, default=float(COMMON_NETWORK_MAX_DISP_PX),
                    help="the disparity search range to warn against, px")
+    p.add_argument("--dark-level", metavar="F", type=float, default=None,
+                   help="warn about images whose median lit pixel is below F of full scale (default 0.1)")
+    p.add_argument("--max-saturated", metavar="F", type=float, default=None,
+                   help="warn about images with more than F of the lit pixels at full scale (default 0.02)")
     return p
 
 
@@ -62,6 +71,13 @@ def run(args: argparse.Namespace) -> int:
         from synth.io.outputs import check_output_place
 
         check_output_place(args.out, [("DATASET", args.dataset)])
+    from synth.dataset.usability_stats import DARK_LEVEL, MAX_SATURATED, format_usability, usability_statistics
+
+    dark = DARK_LEVEL if args.dark_level is None else args.dark_level
+    max_sat = MAX_SATURATED if args.max_saturated is None else args.max_saturated
+    for name, v in (("--dark-level", dark), ("--max-saturated", max_sat)):
+        if not (math.isfinite(v) and 0 <= v <= 1):
+            raise ConfigError(f"{name}: must be a number in [0, 1], got {v}")
     check_dataset_records(args.dataset)
     specs = dataset_scene_specs(args.dataset)
     if not specs:
@@ -70,17 +86,21 @@ def run(args: argparse.Namespace) -> int:
     hist = gt_histograms(args.dataset, args.network_max_disp)
     stats["ground_truth"] = hist
     warning = disparity_warning(hist, args.network_max_disp)
-    stats["warnings"] = [warning] if warning else []
+    stats["usability"] = usability_statistics(args.dataset, dark, max_sat)
+    warnings = ([warning] if warning else []) + stats["usability"]["warnings"]
+    stats["warnings"] = warnings
     if args.json:
         from synth.io.text import json_text
 
         print(json_text(stats), end="")
     else:
-        print(format_statistics({k: v for k, v in stats.items() if k not in ("ground_truth", "warnings")}))
+        print(format_statistics({k: v for k, v in stats.items() if k not in ("ground_truth", "warnings", "usability")}))
         print("")
         print(format_histogram(hist["disparity_px"], f"disparity (left GT, {hist['num_samples']} samples)",
                                marker=args.network_max_disp))
         print(format_histogram(hist["depth_m"], "depth (left GT, Z)", fmt=".3f"))
+        print("")
+        print(format_usability(stats["usability"]))
     if args.out is not None:
         from synth.io import write_png_u8
         from synth.io.atomic import atomic_output_dir
@@ -94,6 +114,6 @@ def run(args: argparse.Namespace) -> int:
             write_png_u8(tmp / "depth_histogram.png", histogram_png(hist["depth_m"], "depth, left GT (m)"))
         if not args.json:  # stdout stays one JSON document with --json
             print(f"wrote {args.out / 'stats.json'}, disparity_histogram.png, depth_histogram.png")
-    if warning:
-        print(f"synth stats: warning: {warning}", file=sys.stderr)
+    for w in warnings:
+        print(f"synth stats: warning: {w}", file=sys.stderr)
     return 0
