@@ -123,6 +123,17 @@ class GraycodeConfig(StrictModel):
     max_column_step: float = Field(4.0, gt=1, description="largest projector-column step between right neighbours, in camera-pixel footprints")
     edge_radius_px: int = Field(2, ge=0, le=16, description="pixels within this of an occlusion / shadow boundary are edge failures")
     fail_threshold_px: float = Field(1.0, gt=0, description="a measured pixel with |error| above this is a failure")
+    metering_target: float = Field(0.45, gt=0, le=1, description="the operator's metering of the white frame (with "
+                                   "camera.sensor.auto_exposure): the median lit pixel at this fraction of full scale ...")
+    metering_max_saturated: float = Field(0.01, ge=0, lt=0.5, description="... unless more than this fraction of the lit "
+                                          "pixels would saturate (the highlight limit, as the dataset's lit_median rule)")
+    max_exposure_s: float = Field(1.0, gt=0, le=60, description="longest exposure of the capture (a static scene: not "
+                                  "the dataset camera's frame-rate cap)")
+    bracket_stops: tuple[float, ...] = Field(
+        (-2.0, 0.0, 2.0), min_length=1, max_length=4,
+        description="exposures of the capture relative to the metered one, in stops (factor 2^stop), each frame taken at "
+        "every one and merged per pixel (merge_brackets: the longest exposure whose white frame is not saturated); "
+        "(0,) = one exposure. A fixed exposure (auto_exposure off) is one exposure, as given")
 
     @field_validator("phase_period_px")
     @classmethod
@@ -740,35 +751,83 @@ class GraycodeResult:
     cost: dict[str, Any]
 
 
-def sequence_exposure(setups, white, ambient, depths=(None, None)):
-    """One exposure per camera for the whole sequence, as a structured-light capture fixes it:
-    with ``camera.sensor.auto_exposure`` the camera meters the fully lit (white) frame through
-    its lens once; every frame is then captured at that exposure (auto exposure off). Without
-    auto exposure the configured ``exposure_s`` is used as is."""
+def sequence_exposure(setups, white, ambient, depths=(None, None), lits=(None, None), gc: GraycodeConfig | None = None):
+    """One reference exposure per camera for the whole sequence, as a structured-light operator
+    fixes it: with ``camera.sensor.auto_exposure`` the white frame is metered through the lens once
+    with the operator's own rule (``lit_median`` over the lit pixels ``lits``: the median at
+    ``gc.metering_target`` of full scale, at most ``gc.metering_max_saturated`` saturated, up to
+    ``gc.max_exposure_s``), not the dataset camera's; every frame is then captured at that exposure
+    (auto exposure off). Without auto exposure the configured ``exposure_s`` is used as is."""
     import dataclasses
 
     from synth.camera.optics import optical_image, optics_plan
     from synth.camera.sensor import metered_exposure, passes_to_electrons
 
+    gc = gc or GraycodeConfig()
     out = []
     for i, s in enumerate(setups):
         if not s.sensor.auto_exposure:
             out.append(s)
             continue
-        rate = passes_to_electrons(white[i], ambient[i], s.sensor.model_copy(update={"exposure_s": 1.0}), s.etendue_m2_sr)
+        operator = s.sensor.model_copy(update={"auto_exposure_metering": "lit_median", "auto_exposure_target": gc.metering_target,
+                                               "auto_exposure_max_saturated": gc.metering_max_saturated,
+                                               "exposure_s": gc.max_exposure_s, "auto_gain_max": 1.0})
+        rate = passes_to_electrons(white[i], ambient[i], operator.model_copy(update={"exposure_s": 1.0}), s.etendue_m2_sr)
         plan = optics_plan(s.camera, s.optics, s.qe_name)
-        metered, _ = metered_exposure(optical_image(rate, plan, depths[i]) if plan.forms_image else rate, s.sensor)
-        out.append(dataclasses.replace(s, sensor=metered.model_copy(update={"auto_exposure": False})))
+        metered, _ = metered_exposure(optical_image(rate, plan, depths[i]) if plan.forms_image else rate, operator,
+                                      meter_mask=lits[i])
+        out.append(dataclasses.replace(s, sensor=s.sensor.model_copy(update={"exposure_s": metered.exposure_s,
+                                                                             "auto_exposure": False})))
     return tuple(out)
 
 
+def bracket_setups(setups, stops: tuple[float, ...]) -> list[tuple]:
+    """The camera set-ups of each bracketed exposure: the reference exposure times ``2^stop``."""
+    import dataclasses
+
+    return [tuple(dataclasses.replace(s, sensor=s.sensor.model_copy(update={"exposure_s": s.sensor.exposure_s * 2.0 ** st}))
+                  for s in setups) for st in stops]
+
+
+def merge_brackets(captures: list[Capture], saturation_level: float) -> tuple[Capture, tuple[np.ndarray, np.ndarray]]:
+    """Per pixel and camera, the frames of the longest exposure whose white frame is not saturated
+    (white peak, 3x3, below ``saturation_level``), else of the shortest: the decoder works per
+    pixel (phase, Gray-code comparisons), so each pixel keeps its own exposure's values and its
+    modulation is judged at the exposure it was taken with. ``captures`` in increasing exposure.
+    Returns the merged capture (its white peak: the chosen exposure's) and the chosen index per
+    pixel [H, W] (int8) of each camera."""
+    if len(captures) == 1:
+        z = tuple(np.zeros(p.shape, np.int8) for p in captures[0].white_peak)
+        return captures[0], z  # type: ignore[return-value]
+    choice = []
+    for i in range(2):
+        ok = np.stack([c.white_peak[i] < saturation_level for c in captures])  # [K, H, W]
+        longest_ok = len(captures) - 1 - np.argmax(ok[::-1], axis=0)
+        choice.append(np.where(ok.any(axis=0), longest_ok, 0).astype(np.int8))
+
+    def pick(arrays: list[np.ndarray], i: int) -> np.ndarray:
+        return np.take_along_axis(np.stack(arrays), choice[i][None].astype(np.intp), axis=0)[0]
+
+    intensity = {f: tuple(pick([c.intensity[f][i] for c in captures], i) for i in range(2)) for f in captures[0].intensity}
+    peak = tuple(pick([c.white_peak[i] for c in captures], i) for i in range(2))
+    merged = Capture(intensity, peak, sum(c.seconds for c in captures))  # type: ignore[arg-type]
+    return merged, (choice[0], choice[1])
+
+
 def measure(renders: GraycodeRenders, setups, illuminant, gc: GraycodeConfig, rig: StereoRig, seed: int) -> GraycodeResult:
-    """Capture (sensor stage only: no rendering), decode, triangulate and evaluate."""
+    """Capture (sensor stage only: no rendering), decode, triangulate and evaluate. With auto
+    exposure, the operator meters the white frame (:func:`sequence_exposure`) and captures every
+    frame at each of ``gc.bracket_stops`` around it, merged per pixel (:func:`merge_brackets`)."""
     t0 = time.perf_counter()
     frames = renders.frame_passes()
-    setups = sequence_exposure(setups, frames["white"], renders.ambient, tuple(g.depth_m for g in renders.gt))
-    cap = CAPTURE_METHODS.get_method(gc.capture, key="graycode.capture")(frames, renders.ambient, setups, illuminant, seed,
-                                                                                  tuple(g.depth_m for g in renders.gt))
+    depths = tuple(g.depth_m for g in renders.gt)
+    auto = any(s.sensor.auto_exposure for s in setups)
+    setups = sequence_exposure(setups, frames["white"], renders.ambient, depths, tuple(g.lit for g in renders.gt), gc)
+    stops = tuple(sorted(gc.bracket_stops)) if auto else (0.0,)
+    capture = CAPTURE_METHODS.get_method(gc.capture, key="graycode.capture")
+    caps = [capture(frames, renders.ambient, b, illuminant, seed if st == 0.0 else _seed32(seed, 17, k), depths)
+            for k, (st, b) in enumerate(zip(stops, bracket_setups(setups, stops)))]
+    cap, choice = merge_brackets(caps, gc.saturation_level)
     t1 = time.perf_counter()
     dec = tuple(decode_columns({f: cap.intensity[f][i] for f in cap.intensity}, renders.seq, gc.min_modulation) for i in range(2))
     disp = TRIANGULATION_METHODS.get_method(gc.triangulation, key="graycode.triangulation")(dec[0], dec[1], rig, gc)
@@ -776,6 +835,14 @@ def measure(renders: GraycodeRenders, setups, illuminant, gc: GraycodeConfig, ri
     fm, evaluated, err = classify_failures(disp, renders.gt[0], dec[0], cap.white_peak[0], gc)
     metrics = disparity_metrics(disp, renders.gt[0], fm, evaluated, err)
     metrics["decode_coverage_left"] = float(dec[0].valid[renders.gt[0].lit].mean()) if renders.gt[0].lit.any() else float("nan")
+    lit0 = renders.gt[0].lit if renders.gt[0].lit.any() else np.ones(choice[0].shape, bool)
+    metrics["exposure"] = {
+        "reference_exposure_s": [s.sensor.exposure_s for s in setups],
+        "bracket_stops": list(stops),
+        "exposures_s_left": [setups[0].sensor.exposure_s * 2.0 ** st for st in stops],
+        "chosen_fraction_left_lit": [float((choice[0][lit0] == k).mean()) for k in range(len(stops))],
+        "metering": "operator: white frame, lit median" if auto else "fixed (camera.sensor.exposure_s)",
+    }
     cost = {**renders.cost, "capture_s": t1 - t0, "decode_s": t2 - t1, "evaluate_s": time.perf_counter() - t2}
     cost["total_s"] = cost["render_s"] + cost["capture_s"] + cost["decode_s"] + cost["evaluate_s"]
     return GraycodeResult(disp, dec, fm, metrics, cost)
