@@ -288,3 +288,80 @@ def test_cli_graycode(tmp_path, capsys):
     assert (out / "report.json").is_file() and (out / "failure_map.png").is_file() and (out / "curve_exposure_s.png").is_file()
     assert main(["graycode", str(REPO_ROOT / "scenes" / "plane_1m.yaml"), "--out", str(tmp_path / "x"), "--gc", "phase_steps=2"]) == 2
     print(capsys.readouterr().out)
+
+
+# ---------------------------------------------------------------------------------------------
+# The operator's exposure: metering and bracketing (issue 20.5)
+# ---------------------------------------------------------------------------------------------
+
+
+def _capture(values: dict[str, float], peak: np.ndarray, shape=(4, 5)):
+    from synth.studies.graycode import Capture
+
+    return Capture({k: (np.full(shape, v, np.float32), np.full(shape, 2 * v, np.float32)) for k, v in values.items()},
+                   (peak.astype(np.float32), peak.astype(np.float32)), 1.0)
+
+
+def test_merge_brackets_takes_the_longest_unsaturated_exposure_per_pixel():
+    """Three exposures t, 4t, 16t of a scene whose white peak at t is p (per pixel): the white peak
+    at 4^k t is min(4^k p, 1); each pixel takes the longest k with 4^k p < level (else k = 0), and
+    keeps that exposure's own values (the decoder is per pixel). Closed form: k = clip(ceil(log4(level /
+    p)) - 1, 0, 2)."""
+    from synth.studies.graycode import merge_brackets
+
+    p = np.array([[0.001, 0.01, 0.05, 0.2, 0.97],
+                  [0.3, 0.24, 0.249, 0.0612, 0.062],
+                  [1.0, 0.99, 0.5, 0.9, 0.0],
+                  [0.004, 0.015, 0.06, 0.25, 0.5]])
+    level = 0.98
+    caps = [_capture({"white": 4.0 ** k, "phase_00": 10 + k}, np.minimum(4.0 ** k * p, 1.0)) for k in range(3)]
+    merged, (choice, choice_r) = merge_brackets(caps, level)
+    with np.errstate(divide="ignore"):
+        expected = np.clip(np.ceil(np.log(level / np.maximum(p, 1e-30)) / np.log(4.0)) - 1, 0, 2).astype(int)
+    np.testing.assert_array_equal(choice, expected)
+    np.testing.assert_array_equal(choice_r, expected)
+    np.testing.assert_array_equal(merged.intensity["phase_00"][0], 10 + expected)  # that exposure's own values
+    np.testing.assert_array_equal(merged.intensity["white"][1], 2 * 4.0 ** expected)
+    np.testing.assert_allclose(merged.white_peak[0], np.minimum(4.0 ** expected * p, 1.0), rtol=1e-6)
+    assert merged.white_peak[0][2, 0] == 1.0  # saturated even at the shortest: stays saturated (specular)
+    single, (z, _) = merge_brackets(caps[:1], level)
+    assert single is caps[0] and not z.any()
+
+
+def test_operator_meters_the_white_frame_over_the_lit_pixels(ctx, plane):
+    """The reference exposure puts the white frame's median lit pixel at metering_target of full
+    scale (a flat lit plane: no highlight limit binds), whatever the dataset camera's own rule."""
+    from synth.camera.sensor import bayer_mosaic, passes_to_electrons
+    from synth.camera.optics import optical_image, optics_plan
+    from synth.studies.graycode import sequence_exposure
+
+    _, renders = plane
+    setups = camera_configs(ctx, {"auto_exposure_metering": "percentile", "auto_exposure_target": 0.9})
+    white = renders.frame_passes()["white"]
+    gc = GraycodeConfig(metering_target=0.3)
+    out = sequence_exposure(setups, white, renders.ambient, tuple(g.depth_m for g in renders.gt),
+                            tuple(g.lit for g in renders.gt), gc)
+    s = setups[0]
+    rate = passes_to_electrons(white[0], renders.ambient[0], s.sensor.model_copy(update={"exposure_s": 1.0}), s.etendue_m2_sr)
+    plan = optics_plan(s.camera, s.optics, s.qe_name)
+    image = optical_image(rate, plan, renders.gt[0].depth_m) if plan.forms_image else rate
+    med = float(np.median(bayer_mosaic(image, s.sensor.bayer_pattern)[renders.gt[0].lit]))
+    assert out[0].sensor.exposure_s == pytest.approx(0.3 * s.sensor.saturation_e / med, rel=1e-4)
+    assert not out[0].sensor.auto_exposure
+
+
+def test_bracketed_capture_recovers_a_dark_albedo(ctx):
+    """Albedo 0.02 beside a bright wall: one exposure metered for the scene leaves the dark half
+    below the modulation threshold; the +2 stop bracket measures it."""
+    spec = _two_albedo_wall(0.02)
+    one, renders = simulate_graycode(ctx, spec, GraycodeConfig(bracket_stops=(0.0,), metering_target=0.1), seed=0)
+    gt = renders.gt[0]
+    inner = _interior(gt, radius=GraycodeConfig().edge_radius_px + 1)
+    dark_side = inner & (gt.position_m[..., 0] > 0.0825 + 0.03)
+    three = measure(renders, camera_configs(ctx), ctx.projector_white,
+                    GraycodeConfig(bracket_stops=(0.0, 2.0, 4.0), metering_target=0.1), ctx.rig, seed=0)
+    ok = FAILURE_CLASSES["ok"]
+    f1, f3 = float((one.failure_map[dark_side] == ok).mean()), float((three.failure_map[dark_side] == ok).mean())
+    print(f"dark side ok: one exposure {f1:.3f}, bracketed {f3:.3f}; {three.metrics['exposure']}")
+    assert f3 > 0.95 and f3 > f1 + 0.3
+    assert three.metrics["exposure"]["chosen_fraction_left_lit"][2] > 0.2
