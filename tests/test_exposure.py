@@ -247,15 +247,16 @@ def test_usability_statistics_name_dark_saturated_and_short_samples(tmp_path):
     _fake_sample(tmp_path, 1, 0.05, 0.000, 1 / 240, led=0.5)  # dark
     _fake_sample(tmp_path, 2, 0.50, 0.050, 3 / 240)  # saturated
     _fake_sample(tmp_path, 3, 0.35, 0.000, 0.5 / 240, gains=(1.3, 0.8, 1.0))  # free-running, under a cycle
+    _fake_sample(tmp_path, 4, 0.40, 0.001, 2 / 240, led=1.0 + 1e-15)  # one value to rounding: one bin
     st = usability_statistics(tmp_path)
     w = "\n".join(st["warnings"])
     assert "000001/cam0" in w and "000001/cam1" in w and "dark" in st["warnings"][0]
     assert "saturated" in st["warnings"][1] and "000002/cam0" in st["warnings"][1] and "000001" not in st["warnings"][1]
     assert "colour cycle" in st["warnings"][2] and "000003/cam1" in st["warnings"][2] and "000000" not in st["warnings"][2]
     h = st["histograms"]["median_lit_level"]
-    assert h["num"] == 8 and sum(h["counts"]) == 8 and h["edges"][0] == 0.0 and h["edges"][-1] == 1.0
-    assert h["counts"][0] == 2 and h["counts"][4] == 2 and h["counts"][5] == 2 and h["counts"][3] == 2
-    assert st["summary"]["median_lit_level_ge_0p25"] == 0.75
+    assert h["num"] == 10 and sum(h["counts"]) == 10 and h["edges"][0] == 0.0 and h["edges"][-1] == 1.0
+    assert h["counts"][0] == 2 and h["counts"][4] == 4 and h["counts"][5] == 2 and h["counts"][3] == 2
+    assert st["summary"]["median_lit_level_ge_0p25"] == 0.8
     c3 = st["samples"][3]["cameras"][0]
     assert c3["primary_gain_spread"] == pytest.approx(1.3 / 0.8) and c3["below_one_cycle"]
     assert st["samples"][1]["cameras"][1]["projector_led_scale"] == 0.5

@@ -93,7 +93,7 @@ def _histogram(values: list[float], unit: str, span: tuple[float, float] | None,
     if v.size == 0:
         return {"unit": unit, "num": 0, "min": None, "median": None, "max": None, "edges": [], "counts": []}
     lo, hi = span if span is not None else (float(v.min()), float(v.max()))
-    if hi <= lo:  # one value: one bin
+    if hi - lo <= 1e-9 * max(1.0, abs(lo)):  # one value (to rounding): one bin
         return {"unit": unit, "num": int(v.size), "min": lo, "median": lo, "max": lo, "edges": [lo, lo],
                 "counts": [int(v.size)]}
     counts, edges = np.histogram(np.clip(v, lo, hi), bins=bins, range=(lo, hi))
