@@ -429,6 +429,12 @@ ppn:
   inverse_tone: linear
   # Exponent of inverse_tone='gamma'.
   gamma: 2.2
+  # What synth generate decodes: 'isp_linear', the ISP's float linear output (before its tone
+  # curve and the 8-bit quantisation); 'image_u8', the camera's 8-bit output image (im*.png) with
+  # the ISP's tone curve inverted (inverse_tone and gamma are then the ISP's), as a real capture
+  # is decoded, so that an RGB input and a PPN input carry the same developed camera output at the
+  # same bit depth.
+  source: isp_linear
 export:
   # proj{0,1}.exr / amb{0,1}.exr for re-processing (sweeps)
   write_linear_passes: true

@@ -395,12 +395,12 @@ def test_the_study_package_keeps_its_shape():
                     pools.setdefault(path.name, set()).add(n)
                 if n.split(".")[0] == "matplotlib":
                     plotting.setdefault(path.name, set()).add(n)
-    # every process pool of the study goes through one helper (the lead swaps it for the
-    # project's executor), and matplotlib is the plots module's business only
-    assert set(pools) == {"jobs.py"} and set(plotting) == {"plots.py"}
+    # no module of the study starts a process pool of its own: its one pool helper (jobs._map) is
+    # the project's pool (synth.dataset.executors.pool_map), and matplotlib is the plots module's
+    # business only
+    assert pools == {} and set(plotting) == {"plots.py"}
     jobs = ast.parse((root / "jobs.py").read_text(encoding="utf-8"))
     users = {f.name for f in ast.walk(jobs) if isinstance(f, ast.FunctionDef)
-             and any(isinstance(n, (ast.Import, ast.ImportFrom)) and any(
-                 (a.name if isinstance(n, ast.Import) else n.module or "").split(".")[0] in ("multiprocessing", "concurrent")
-                 for a in n.names) for n in ast.walk(f))}
+             and any(isinstance(n, ast.ImportFrom) and n.module == "synth.dataset.executors"
+                     and any(a.name == "pool_map" for a in n.names) for n in ast.walk(f))}
     assert users == {"_map"}
