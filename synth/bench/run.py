@@ -13,6 +13,7 @@ the steady state.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -149,20 +150,32 @@ def bench_fullres(tmp: Path, quick: bool) -> list[Row]:
     return rows
 
 
+#: The ambient levels of the noise section: each preset's own ambient/projector ratio range, and
+#: daylight through a window (ratio 1-3 against the projector; the ambient pass's Monte Carlo
+#: noise grows with it while the sensor's grows only as its square root).
+AMBIENT_LEVELS: dict[str, tuple[str, ...]] = {
+    "preset ambient": (),
+    "daylight ambient": ("scene.ambient_ratio_range=[1.0,3.0]",),
+}
+
+
 @BENCHMARKS.register("noise")
 def bench_noise_section(tmp: Path, quick: bool) -> list[Row]:
     """The noise budget per preset over 3 sampled scenes (synth.bench.noise): render noise (two
     render seeds, on the linear projector pass), the render against a converged reference (its
     bias included), the sensor's own noise (two temporal-noise seeds), their ratios, and the
-    seconds per pair."""
+    seconds per pair, each at both :data:`AMBIENT_LEVELS`."""
     from synth.bench.noise import REFERENCE_CROP_PX, REFERENCE_SPP, preset_noise
 
     rows: list[Row] = []
-    for label, config, target_s in (("default.yaml", "render_configs/default.yaml", 5.0),
-                                    ("paper.yaml", "render_configs/paper.yaml", 30.0)):
-        r = preset_noise(config, scenes=3)
-        RESULTS[f"noise_{label}"] = r
-        note = f"{r['resolution']}, 3 sampled scenes, left camera, {sum(x['pixels'] for x in r['scenes'])} modulated lit px"
+    for (preset, config, target_s), (level, overrides) in itertools.product(
+            (("default.yaml", "render_configs/default.yaml", 5.0), ("paper.yaml", "render_configs/paper.yaml", 30.0)),
+            AMBIENT_LEVELS.items()):
+        r = preset_noise(config, scenes=3, overrides=overrides)
+        label = f"{preset}, {level}"
+        RESULTS[f"noise_{preset}_{level.split()[0]}"] = r
+        note = (f"{r['resolution']}, 3 sampled scenes, left camera, {sum(x['pixels'] for x in r['scenes'])} modulated lit px; "
+                f"{' '.join(overrides) or 'the preset ambient range'}")
         rows += [
             {"name": f"noise, {label}: render phase noise (two render seeds, linear projector pass)", "value": r["render_rms_rad"],
              "unit": "rad RMS", "note": note},
