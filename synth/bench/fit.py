@@ -20,9 +20,9 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
-from synth.io.text import write_json
 
-Row = dict[str, Any]
+from synth.bench import Row, markdown_table
+from synth.io.text import write_json
 
 
 def _run(cmd: list[str]) -> float:
@@ -103,13 +103,7 @@ def summary_rows(res: dict[str, Any]) -> list[Row]:
 
 
 def to_markdown(rows: list[Row], note: str) -> str:
-    lines = [f"# synth fit round trip\n\n{note}\n", "| figure | value | unit | target | note |",
-             "| --- | ---: | --- | --- | --- |"]
-    for r in rows:
-        v = r["value"]
-        vs = f"{v:.3g}" if isinstance(v, float) else str(v)
-        lines.append(f"| {r['name']} | {vs} | {r.get('unit', '')} | {r.get('target', '')} | {r.get('note', '')} |")
-    return "\n".join(lines) + "\n"
+    return markdown_table("synth fit round trip", note, rows)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,9 +26,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from synth.bench import Row, markdown_table
+
 from synth.registry import Registry
 
-Row = dict[str, Any]
 BENCHMARKS: Registry[Callable[[Path, bool], list[Row]]] = Registry("benchmark")
 
 
@@ -426,12 +427,7 @@ def machine_info() -> dict[str, Any]:
 
 
 def to_markdown(rows: list[Row], info: dict[str, Any]) -> str:
-    lines = [f"# synth benchmarks\n\nMachine: {info}\n", "| figure | value | unit | target | note |", "| --- | ---: | --- | --- | --- |"]
-    for r in rows:
-        v = r["value"]
-        vs = f"{v:.3g}" if isinstance(v, float) else str(v)
-        lines.append(f"| {r['name']} | {vs} | {r.get('unit', '')} | {r.get('target', '')} | {r.get('note', '')} |")
-    return "\n".join(lines) + "\n"
+    return markdown_table("synth benchmarks", f"Machine: {info}", rows)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -186,6 +186,19 @@ def primary_partition(spectra: SpectralInputs) -> np.ndarray:
 JOINT_DUMMY_BAND_NM = (360.0, 395.0)
 
 
+def _joint_render(spectra: SpectralInputs, bands: list, rows: list, prim: list, method: str) -> RadianceRender:
+    """The one render of a joint spectral method: its primaries' ``bands`` (with their ``rows``
+    and primary indices ``prim``) plus the empty band of :data:`JOINT_DUMMY_BAND_NM`, which must
+    hold no projector light."""
+    lo, hi = JOINT_DUMMY_BAND_NM
+    wl = spectra.wavelength_nm
+    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
+    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
+        raise ValueError(f"the {method} spectral method needs {lo}-{hi} nm free of projector light")
+    bands = [*bands, dummy / _band_integral(spectra, dummy)]
+    return RadianceRender(np.stack(bands, axis=1), None, np.asarray([*rows, [0.0, 0.0, 0.0]]), (*prim, -1))
+
+
 @PROJECTOR_SPECTRAL_METHODS.register("joint")
 def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
     """One render for all primaries and channels: a 10-band film, bands (k, c) =
@@ -198,7 +211,6 @@ def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
     doubled, and the render costs a third of ``primary``'s."""
     q = qe_bands(spectra)
     own = primary_partition(spectra)
-    wl = spectra.wavelength_nm
     bands, rows, prim = [], [], []
     for k in range(3):
         shape, _ = normalised_support(spectra.projector_spd[:, k])
@@ -208,14 +220,7 @@ def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
             bands.append(scale * mine * q[:, c])
             rows.append([float(c == j) / scale for j in range(3)])
             prim.append(k)
-    lo, hi = JOINT_DUMMY_BAND_NM
-    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
-    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
-        raise ValueError(f"the joint spectral method needs {lo}-{hi} nm free of projector light")
-    bands.append(dummy / _band_integral(spectra, dummy))
-    rows.append([0.0, 0.0, 0.0])
-    prim.append(-1)
-    return [RadianceRender(np.stack(bands, axis=1), None, np.asarray(rows), tuple(prim))]
+    return [_joint_render(spectra, bands, rows, prim, "joint")]
 
 
 @PROJECTOR_SPECTRAL_METHODS.register("joint_factorised")
@@ -231,7 +236,6 @@ def _projector_joint_factorised(spectra: SpectralInputs) -> list[RadianceRender]
     q = qe_bands(spectra)
     qbar = q.sum(axis=1)
     own = primary_partition(spectra)
-    wl = spectra.wavelength_nm
     bands, rows, prim = [], [], []
     for k in range(3):
         shape, _ = normalised_support(spectra.projector_spd[:, k])
@@ -241,14 +245,7 @@ def _projector_joint_factorised(spectra: SpectralInputs) -> list[RadianceRender]
         bands.append(mine * qbar / denom)
         rows.append([x * denom for x in w])
         prim.append(k)
-    lo, hi = JOINT_DUMMY_BAND_NM
-    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
-    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
-        raise ValueError(f"the joint_factorised spectral method needs {lo}-{hi} nm free of projector light")
-    bands.append(dummy / _band_integral(spectra, dummy))
-    rows.append([0.0, 0.0, 0.0])
-    prim.append(-1)
-    return [RadianceRender(np.stack(bands, axis=1), None, np.asarray(rows), tuple(prim))]
+    return [_joint_render(spectra, bands, rows, prim, "joint_factorised")]
 
 
 @PROJECTOR_SPECTRAL_METHODS.register("factorised")
