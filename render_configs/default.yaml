@@ -32,6 +32,10 @@ rig:
     power_w: [0.35, 0.45, 0.3]
     # spectra/ table with columns spd_r, spd_g, spd_b
     spds: projector_led_approx
+    # bits per primary of the displayed drive: the pattern (after pattern.precompensate) is shown
+    # at the levels round(p (2^b - 1)) / (2^b - 1), as a projector shows its 8-bit input (HDMI: 8
+    # bits per channel); null: a continuous drive (round two)
+    bit_depth: 8
     # drive -> light of each primary: model linear|gamma|lut, contrast_ratio (black level),
     # per-primary gain (synth.rig.projector)
     response:
@@ -429,6 +433,12 @@ ppn:
   inverse_tone: linear
   # Exponent of inverse_tone='gamma'.
   gamma: 2.2
+  # What synth generate decodes: 'isp_linear', the ISP's float linear output (before its tone
+  # curve and the 8-bit quantisation); 'image_u8', the camera's 8-bit output image (im*.png) with
+  # the ISP's tone curve inverted (inverse_tone and gamma are then the ISP's), as a real capture
+  # is decoded, so that an RGB input and a PPN input carry the same developed camera output at the
+  # same bit depth.
+  source: isp_linear
 export:
   # proj{0,1}.exr / amb{0,1}.exr for re-processing (sweeps)
   write_linear_passes: true

@@ -131,7 +131,7 @@ shapes:
 ambient:
   kind: constant
   illuminant: FL2
-  radiance_w_m2_sr_nm: 0.000596122253
+  radiance_w_m2_sr_nm: 0.000429356882
   lights: []
   ratio_to_projector: 0.211023462
   reference_z_m: 1.0

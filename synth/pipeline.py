@@ -32,7 +32,7 @@ from synth.render.ground_truth import GroundTruthCheck, check_left_disparity
 from synth.render.passes import RenderedSample, render_sample
 from synth.rig.geometry import StereoRig, build_rig
 from synth.rig.pattern import Pattern, make_pattern
-from synth.scene.config import SceneRig
+from synth.scene.config import SceneRig, projector_mean_emission
 from synth.scene.spec import SceneSpec
 
 __all__ = ["GenerationContext", "camera_setups", "context_for", "render_and_develop"]
@@ -131,13 +131,14 @@ class GenerationContext:
     @functools.cached_property
     def projector_image(self) -> np.ndarray:
         """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
-        the response curve and black level applied to the pattern's drive
-        (:func:`synth.rig.projector.drive_to_emission`; the pattern itself for the linear model).
+        the pattern's drive shown at ``rig.projector.bit_depth``, then the response curve and black
+        level (:func:`synth.rig.projector.displayed_emission`; the pattern itself for the linear
+        model with a continuous drive).
         The rendered passes carry this light; the per-primary gains and the colour sequence scale
         the passes afterwards."""
-        from synth.rig.projector import drive_to_emission
+        from synth.rig.projector import displayed_emission
 
-        return drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+        return displayed_emission(self.pattern.rgb, self.cfg.rig.projector)
 
     def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
         return camera_setups(self.cfg, self.rig)
@@ -146,7 +147,7 @@ class GenerationContext:
     def scene_rig(self) -> SceneRig:
         """The scene sampler's view of this rig and pattern (:class:`synth.scene.config.SceneRig`):
         ``sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)``."""
-        return SceneRig.from_rig(self.rig, tuple(self.pattern.rgb.mean(axis=(0, 1))), self.cfg.rig.camera_qe,
+        return SceneRig.from_rig(self.rig, projector_mean_emission(self.projector_image), self.cfg.rig.camera_qe,
                                  self.cfg.rig.projector.spds)
 
 

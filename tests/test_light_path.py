@@ -570,7 +570,7 @@ def test_vignetting_follows_the_ideal_ray_of_each_distorted_pixel():
 
 @pytest.mark.parametrize("drive, illuminant", [((0.75, 0.15, 0.45), "A"), ((0.1, 0.9, 0.3), "D65"),
                                                ((0.5, 0.5, 0.05), "FL11")])
-def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant):
+def test_ambient_ratio_weights_each_primary_by_its_mean_emission(drive, illuminant):
     """constant setup: R_amb = L_env · π · ∫ S(λ) r(λ) dλ; R_proj = Σ_k P_k a_k ∫ ŝ_k r dλ / (A z²),
     r(λ) = (λ/560) Σ_c QE_c(λ) (the camera's response per joule); the drawn ratio is R_amb/R_proj."""
     from synth.scene.config import SceneRig
@@ -581,7 +581,7 @@ def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant)
     cfg = SceneSamplerConfig(ambient_setups={"constant": 1.0}, ambient_ratio_range=(ratio, ratio),
                              ambient_illuminants=[illuminant], ambient_reference_z_m=z)
     rig = SceneRig(baseline_m=0.165, tan_half_fov_x=0.47, tan_half_fov_y=0.29, projector_centre_m=(0.0825, 0.0, 0.0),
-                   projector_power_w=power, projector_image_area_1m_m2=area, pattern_mean_drive=drive, camera_qe=QE,
+                   projector_power_w=power, projector_image_area_1m_m2=area, projector_mean_emission=drive, camera_qe=QE,
                    projector_spds=SPDS)
     amb = sample_ambient(cfg, rig, np.random.default_rng(5))
     qe, spd = spectra.camera_qe(QE), spectra.projector_spds(SPDS)
@@ -594,11 +594,16 @@ def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant)
     assert r_amb / r_proj == pytest.approx(ratio, rel=1e-6)
 
 
-def test_the_sampler_takes_each_primarys_mean_drive_from_the_pattern():
-    """A precompensated pattern for unequal gammas has a different mean drive per primary."""
+def test_the_sampler_takes_each_primarys_mean_emission_from_the_emitted_image():
+    """A precompensated pattern for unequal gammas: each primary's mean emitted light, from a numpy
+    model of the device (8-bit levels, γ_k, black level 1/1000), not the mean drive."""
+    gammas = (2.6, 2.0, 1.4)
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", "pattern.precompensate=true",
-                                                     "rig.projector.response={model: gamma, gamma: [2.6, 2.0, 1.4]}"]))
-    mean = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3).mean(axis=0)
-    assert np.ptp(mean) > 0.05
-    # measured 1.7e-3: the context averages the float32 pattern in float32 (sequential sums)
-    np.testing.assert_allclose(ctx.scene_rig.pattern_mean_drive, mean, rtol=3e-3)
+                                                     f"rig.projector.response={{model: gamma, gamma: {list(gammas)}}}"]))
+    drive = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3)
+    shown = np.round(drive * 255.0) / 255.0
+    black = 1e-3
+    emitted = black + (1 - black) * shown ** np.asarray(gammas)
+    expected = emitted.mean(axis=0)
+    assert np.ptp(drive.mean(axis=0)) > 0.05 and np.all(np.abs(expected - drive.mean(axis=0)) > 0.05)
+    np.testing.assert_allclose(ctx.scene_rig.projector_mean_emission, expected, rtol=1e-6)

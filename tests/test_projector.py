@@ -148,6 +148,51 @@ def test_precompensated_pattern_brings_the_error_under_5_mrad(spectral_inputs):
 
 
 # --------------------------------------------------------------------------------------------
+# The ambient ratio against the emitted light
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("name, sets", [
+    ("gamma 2.2", ["rig.projector.response={model: gamma, gamma: 2.2}"]),
+    ("gamma 2.2 precompensated", ["rig.projector.response={model: gamma, gamma: 2.2}", "pattern.precompensate=true"]),
+    ("shipped LUT", ["rig.projector.response={model: lut}"]),
+    ("shipped LUT precompensated", ["rig.projector.response={model: lut}", "pattern.precompensate=true"]),
+])
+def test_ambient_ratio_label_equals_the_rendered_ratio(spectral_inputs, name, sets):
+    """A white plane at the reference depth under the real pattern and a constant environment
+    drawn at ratio 0.2: the ambient pass over the projector pass (R + G + B, on the lit pixels,
+    where a constant environment and a perspective projector both light a fronto-parallel plane
+    uniformly) equals the label within 1 %, whatever the response and precompensation."""
+    from synth.config import load_config
+    from synth.pipeline import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.analytic import plane_scene
+    from synth.scene.config import SceneSamplerConfig
+    from synth.scene.layouts import sample_ambient
+
+    cfg = load_config(None, ["rig.resolution_scale=0.05", "camera.optics.model=pinhole",
+                             "rig.projector.optics.model=pinhole", "render.projector_spp=4", "render.ambient_spp=16",
+                             "render.projector_max_depth=2", *sets])
+    ctx = GenerationContext.build(cfg)
+    ratio = 0.2
+    scfg = SceneSamplerConfig(ambient_setups={"constant": 1.0}, ambient_ratio_range=(ratio, ratio),
+                              ambient_illuminants=["D65"])
+    amb = sample_ambient(scfg, ctx.scene_rig, np.random.default_rng(0))
+    spec = plane_scene(scfg.ambient_reference_z_m).model_copy(update={"ambient": amb})
+    r = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, cfg.render, 1)
+    lit = cv2.erode(r.gt[0].lit.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    measured = float(r.ambient[0][lit].astype(np.float64).sum() / r.projector[0][lit].astype(np.float64).sum())
+    # the round-two label weighted each primary by its mean drive: how far off that was
+    drive = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3).mean(axis=0)
+    emitted = np.asarray(ctx.scene_rig.projector_mean_emission)
+    print(f"{name}: label {amb.ratio_to_projector:.4f}, measured {measured:.4f} ({measured / ratio:.4f}x) on "
+          f"{int(lit.sum())} px; mean emission {np.round(emitted, 4).tolist()} vs mean drive {np.round(drive, 4).tolist()}")
+    assert lit.sum() > 100 and amb.ratio_to_projector == pytest.approx(ratio)
+    assert measured == pytest.approx(ratio, rel=0.01)
+
+
+# --------------------------------------------------------------------------------------------
 # DLP colour sequence
 # --------------------------------------------------------------------------------------------
 

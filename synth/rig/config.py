@@ -152,6 +152,10 @@ class ProjectorConfig(StrictModel):
         description="radiant power of the R, G, B primaries at full drive (W), spread over the image",
     )
     spds: str = Field("projector_led_approx", description="spectra/ table with columns spd_r, spd_g, spd_b")
+    bit_depth: int | None = Field(
+        8, ge=1, le=16, description="bits per primary of the displayed drive: the pattern (after "
+        "pattern.precompensate) is shown at the levels round(p (2^b - 1)) / (2^b - 1), as a projector shows its "
+        "8-bit input (HDMI: 8 bits per channel); null: a continuous drive (round two)")
     response: ProjectorResponseConfig = Field(
         default_factory=ProjectorResponseConfig, description="drive -> light of each primary: model linear|gamma|lut, "
         "contrast_ratio (black level), per-primary gain (synth.rig.projector)")

@@ -52,8 +52,11 @@ __all__ = [
     "PROJECTOR_SEQUENCES",
     "ProjectorResponseConfig",
     "ProjectorSequenceConfig",
+    "displayed_emission",
     "drive_to_emission",
     "emission_to_drive",
+    "quantisation_phase_error_rad",
+    "quantise_drive",
     "load_response_lut",
     "response_lut",
     "sequence_gains",
@@ -172,6 +175,70 @@ def emission_to_drive(light: npt.ArrayLike, cfg: ProjectorResponseConfig) -> np.
     for k in range(3):
         out[..., k] = model.inverse(y[..., k], cfg, k)
     return np.clip(out, 0.0, 1.0)
+
+
+def quantise_drive(drive: npt.ArrayLike, bit_depth: int | None) -> np.ndarray:
+    """The drive the projector displays: ``round(p (2^b - 1)) / (2^b - 1)`` (half to even; the
+    8-bit input of a projector, ``rig.projector.bit_depth``), float32; ``None`` hands the drive
+    back untouched (a continuous drive)."""
+    if bit_depth is None:
+        return np.asarray(drive)
+    n = float(2 ** int(bit_depth) - 1)
+    d = np.clip(np.asarray(drive, dtype=np.float64), 0.0, 1.0)
+    return (np.round(d * n) / n).astype(np.float32)
+
+
+def displayed_emission(drive: npt.ArrayLike, projector: Any) -> F32Array:
+    """What the projector emits per primary for the pattern's drive, relative to its full white
+    (float32 ``[..., 3]``): the drive shown at ``projector.bit_depth`` (:func:`quantise_drive`),
+    then the response curve and black level (:func:`drive_to_emission`). ``projector``: a
+    :class:`synth.rig.config.ProjectorConfig`."""
+    return drive_to_emission(quantise_drive(drive, projector.bit_depth), projector.response)
+
+
+def quantisation_phase_error_rad(bit_depth: int, response: ProjectorResponseConfig, a: float = 0.5, b: float = 0.5,
+                                 precompensate: bool = True, n_phi: int = 4096) -> float:
+    """The RMS three-step phase error of showing the drive at ``bit_depth`` bits, in closed form.
+
+    Each primary's displayed drive is off by ``e_k``, uniform on ``±q/2`` (``q = 1/(2^b - 1)``,
+    variance ``q²/12``), independent between primaries. Through the response the light is off by
+    ``(1 - black) f'(p_k) e_k``, and the three-step decoder (emitted light ``I_k = A + B cos(φ + δ_k)``,
+    ``δ_k = 2π/3, 0, -2π/3`` for R, G, B in the order of :func:`synth.rig.pattern.phase_to_rgb`) moves by
+    ``∂φ/∂I_k = -(2 / 3B) sin(φ + δ_k)``, so
+
+        σ²(φ) = (q² / 12) · (4 / 9B²) · Σ_k sin²(φ + δ_k) f'(p_k)²,   B = (1 - black) · b_light,
+
+    averaged over φ (the scrambled pattern takes every phase equally). For a linear response
+    (``f' = 1``, ``B = b``) it is ``q / (b √18)``: 1.85 mrad at 8 bits, b = 0.5. With
+    ``precompensate`` the light is the ideal ``a + b cos`` and ``p_k = f⁻¹(I_k)``, so
+    ``f'(p_k) = 1 / (f⁻¹)'(I_k)``; without it ``p_k = a + b cos`` and the light is ``f(p_k)``
+    (its own phase error, :mod:`tests.test_projector`, comes on top; this is the part the bit
+    depth adds, to first order). The black level cancels. Derivatives by central differences
+    (step 1e-6) of :data:`PROJECTOR_RESPONSES`.
+    """
+    q = 1.0 / (2 ** int(bit_depth) - 1)
+    phi = (np.arange(n_phi) + 0.5) / n_phi * 2.0 * np.pi
+    shifts = np.array([2.0 * np.pi / 3.0, 0.0, -2.0 * np.pi / 3.0])  # R, G, B
+    model = PROJECTOR_RESPONSES.get_method(response.model, key="rig.projector.response.model")
+    h = 1e-6
+    total = np.zeros_like(phi)
+    for k in range(3):
+        c = np.cos(phi + shifts[k])
+        if precompensate:
+            light = a + b * c
+            p = model.inverse(light, response, k)
+            amp = b
+        else:
+            p = a + b * c
+            amp = None
+        dp = np.clip(p + h, 0, 1) - np.clip(p - h, 0, 1)
+        slope = (model.forward(np.clip(p + h, 0, 1), response, k) - model.forward(np.clip(p - h, 0, 1), response, k)) / dp
+        if amp is None:  # the light's own first harmonic amplitude (the decoder's B)
+            lk = model.forward(p, response, k)
+            amp = 2.0 * float(np.mean(lk * c))
+        total += np.sin(phi + shifts[k]) ** 2 * slope**2 / amp**2
+    var = q * q / 12.0 * 4.0 / 9.0 * total
+    return float(np.sqrt(np.mean(var)))
 
 
 # --------------------------------------------------------------------------------------------

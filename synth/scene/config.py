@@ -7,7 +7,7 @@ their registries when a config is validated. The scene is rendered, so every fie
 render time.
 
 The sampler needs a few facts of the rig (the baseline and the cameras' field of view, to keep
-objects inside both views; the projector's position, power, field and mean emitted light and the
+objects inside both views; the projector's position, power, field and mean emitted light (not its mean drive) and the
 camera's QE, to set the ambient level as a ratio to the projector). They come from the rig, never
 from the user's ``scene:`` section: :class:`SceneRig` is built from the rig and the pattern by the
 wiring module (:mod:`synth.pipeline`), and a config that still sets one of them under ``scene:``
@@ -25,7 +25,7 @@ from pydantic import Field, field_validator, model_validator
 
 from synth.config_base import RegistryName, StrictModel
 
-__all__ = ["RIG_VIEW_KEYS", "SceneRig", "SceneSamplerConfig"]
+__all__ = ["RIG_VIEW_KEYS", "SceneRig", "SceneSamplerConfig", "projector_mean_emission"]
 
 _OBJECT_KINDS_DEFAULT = ["box", "icosphere", "cylinder", "capsule", "torus", "blob", "superquadric"]
 _FAMILIES_DEFAULT = {"primitive": 3.0, "blob": 1.0, "thin": 1.0, "container": 1.0, "box_stack": 1.0}
@@ -39,6 +39,8 @@ RIG_VIEW_KEYS: dict[str, str] = {
     "projector_image_area_1m_m2": "rig.projector.throw_ratio / fov_x_deg and the pattern's size",
     "projector_centre_m": "rig.projector.x_offset_m / y_offset_m",
     "pattern_mean_drive": "the pattern (pattern.a, pattern.b, pattern.precompensate) and the projector response",
+    "projector_mean_emission": "the pattern (pattern.a, pattern.b, pattern.precompensate), rig.projector.bit_depth "
+                               "and the projector response",
     "camera_qe": "rig.camera_qe",
     "projector_spds": "rig.projector.spds",
 }
@@ -57,8 +59,11 @@ class SceneRig:
     projector_centre_m, projector_power_w, projector_image_area_1m_m2
         The projector's centre, the average radiant power of each primary at full drive (W) and
         the area its image covers on the plane 1 m in front of it (m²).
-    pattern_mean_drive
-        The mean drive of each primary over the pattern (0..1).
+    projector_mean_emission
+        The mean light each primary emits over the pattern, relative to its full white (0..1):
+        the mean of the emitted image the projector pass renders (the displayed drive through the
+        response curve, black level included; :func:`projector_mean_emission`), not the mean
+        drive: under γ 2.2 a drive of mean 0.5 emits 0.36 of full white on average.
     camera_qe, projector_spds
         The ``spectra/`` tables of the cameras' QE and of the projector's primaries.
     """
@@ -69,12 +74,12 @@ class SceneRig:
     projector_centre_m: tuple[float, float, float]
     projector_power_w: tuple[float, float, float]
     projector_image_area_1m_m2: float
-    pattern_mean_drive: tuple[float, float, float]
+    projector_mean_emission: tuple[float, float, float]
     camera_qe: str
     projector_spds: str
 
     @classmethod
-    def from_rig(cls, rig: Any, pattern_mean_drive: tuple[float, float, float], camera_qe: str,
+    def from_rig(cls, rig: Any, projector_mean_emission: tuple[float, float, float], camera_qe: str,
                  projector_spds: str) -> SceneRig:
         """The view of a built :class:`synth.rig.geometry.StereoRig`."""
         left = rig.left
@@ -85,7 +90,7 @@ class SceneRig:
             projector_centre_m=tuple(rig.projector.centre_m),
             projector_power_w=tuple(rig.projector.power_w),
             projector_image_area_1m_m2=rig.projector.image_plane_area_m2,
-            pattern_mean_drive=tuple(float(x) for x in pattern_mean_drive),
+            projector_mean_emission=tuple(float(x) for x in projector_mean_emission),
             camera_qe=camera_qe,
             projector_spds=projector_spds,
         )
@@ -98,11 +103,22 @@ class SceneRig:
         from synth.rig.config import PatternConfig, RigConfig
         from synth.rig.geometry import build_rig
         from synth.rig.pattern import make_pattern
+        from synth.rig.projector import displayed_emission
 
         rig_cfg, pat_cfg = RigConfig(), PatternConfig()
         pattern = make_pattern(pat_cfg, rig_cfg.projector.response)
         rig = build_rig(rig_cfg, pat_cfg.width_px, pat_cfg.height_px)
-        return cls.from_rig(rig, tuple(pattern.rgb.mean(axis=(0, 1))), rig_cfg.camera_qe, rig_cfg.projector.spds)
+        emitted = displayed_emission(pattern.rgb, rig_cfg.projector)
+        return cls.from_rig(rig, projector_mean_emission(emitted), rig_cfg.camera_qe, rig_cfg.projector.spds)
+
+
+def projector_mean_emission(emitted: Any) -> tuple[float, float, float]:
+    """The mean of the emitted image ``[H, W, 3]`` per primary, summed in float64 (the light the
+    projector pass carries, whatever its response model, precompensation and bit depth)."""
+    import numpy as np
+
+    m = np.asarray(emitted, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    return (float(m[0]), float(m[1]), float(m[2]))
 
 
 def _range_field(default: tuple[float, float], doc: str) -> Any:

@@ -273,10 +273,12 @@ def sample_ambient(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) 
     s = spectra.resample(*spectra.illuminant_sd(illum), wl)
     spd_table = spectra.projector_spds(rig.projector_spds)
     spd = spectra.resample(spd_table.wavelength_nm, spd_table.values, wl)  # [N, 3], each primary integrating to 1
-    e_proj = projector_irradiance_w_m2(rig.projector_power_w, rig.pattern_mean_drive, rig.projector_image_area_1m_m2,
+    e_proj = projector_irradiance_w_m2(rig.projector_power_w, rig.projector_mean_emission, rig.projector_image_area_1m_m2,
                                        cfg.ambient_reference_z_m)
     # in camera-response terms: E_proj's response per W and the illuminant's response per unit level
-    p_k = np.asarray(rig.projector_power_w, dtype=np.float64) * np.asarray(rig.pattern_mean_drive, dtype=np.float64)
+    # each primary weighted by the light it emits on average (not its drive: under γ 2.2 the mean
+    # drive 0.5 emits 0.36 of full white)
+    p_k = np.asarray(rig.projector_power_w, dtype=np.float64) * np.asarray(rig.projector_mean_emission, dtype=np.float64)
     proj_resp_per_w = float(np.dot(p_k / p_k.sum(), np.trapezoid(spd * resp.per_nm[:, None], wl, axis=0))) if p_k.sum() > 0 else 1.0
     env, levels = levels_for_ratio(ratio, e_proj * proj_resp_per_w, float(np.trapezoid(s * resp.per_nm, wl)), env_sr,
                                    factors, shares)

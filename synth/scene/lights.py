@@ -18,12 +18,14 @@ two lights on a white (ρ = 1) fronto-parallel surface (normal towards the rig, 
 reference point ``p_ref`` = the projector centre + ``(0, 0, z_ref)``, nothing occluding,
 
     ratio = R_amb / R_proj,   R = ∫ E(λ) · r(λ) dλ,   r(λ) = (λ/560 nm) · Σ_c QE_c(λ)
-    E_proj(λ) = Σ_k P_k·a_k·ŝ_k(λ) / (A_1m·z_ref²)
+    E_proj(λ) = Σ_k P_k·e_k·ŝ_k(λ) / (A_1m·z_ref²)
     E_amb(λ) = S_illum(λ) · (L_env·(π - Σ_rect Ω⊥_rect) + Σ_rect L_rect·Ω⊥_rect + Σ_spot I·cos θ/d²)
 
 with ``r`` the camera's response per joule (electrons per photon summed over the three channels,
 times photons per joule; :func:`camera_response_weights`), ``P_k`` the primaries' powers, ``ŝ_k``
-their SPDs (each integrating to 1), ``a_k`` the pattern's mean drive per primary, ``A_1m`` the
+their SPDs (each integrating to 1), ``e_k`` the mean light each primary emits over the pattern
+relative to its full white (the emitted image the projector pass renders: the displayed drive
+through the response curve, black level included; not the mean drive), ``A_1m`` the
 projected image's area at 1 m and ``Ω⊥`` the projected solid angle ∫cos θ dω a rectangle subtends
 at ``p_ref`` (visible front side, front hemisphere). So one number means one thing whatever the
 illuminant: the ratio of the summed camera responses (``amb`` over ``proj`` pass, R + G + B) on
@@ -163,9 +165,10 @@ def camera_response_weights(camera_qe: str) -> CameraResponse:
     return CameraResponse(t.wavelength_nm, per)
 
 
-def projector_irradiance_w_m2(power_w, mean_drive, image_area_1m_m2: float, z_m: float) -> float:
-    """``E_proj = Σ_k P_k·a_k / (A_1m·z²)`` on the projector axis at depth ``z_m`` (W/m²)."""
-    return float(np.dot(power_w, mean_drive)) / (image_area_1m_m2 * z_m * z_m)
+def projector_irradiance_w_m2(power_w, mean_emission, image_area_1m_m2: float, z_m: float) -> float:
+    """``E_proj = Σ_k P_k·e_k / (A_1m·z²)`` on the projector axis at depth ``z_m`` (W/m²), ``e_k``
+    the mean emitted light of each primary relative to its full white."""
+    return float(np.dot(power_w, mean_emission)) / (image_area_1m_m2 * z_m * z_m)
 
 
 # --------------------------------------------------------------------------------------------
