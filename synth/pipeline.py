@@ -140,6 +140,35 @@ class GenerationContext:
 
         return displayed_emission(self.pattern.rgb, self.cfg.rig.projector)
 
+    @functools.cached_property
+    def quantisation_phase_error_rad(self) -> float | None:
+        """The closed-form RMS phase error the displayed drive's bit depth adds
+        (:func:`synth.rig.projector.quantisation_phase_error_rad`; None for a continuous drive)."""
+        from synth.rig.projector import quantisation_phase_error_rad
+
+        bits = self.cfg.rig.projector.bit_depth
+        if bits is None:
+            return None
+        p = self.cfg.pattern
+        return quantisation_phase_error_rad(bits, self.cfg.rig.projector.response, p.a, p.b, p.precompensate)
+
+    @functools.cached_property
+    def quantisation_phase_error_pattern_rad(self) -> float | None:
+        """The RMS phase error the bit depth adds on this pattern's own pixels: the three-step phase
+        of the emitted image at ``rig.projector.bit_depth`` minus that of the continuous drive
+        (the pattern's phases are a finite set, e.g. 16 for the default fringe permutation, so this
+        differs from the uniform-error closed form :attr:`quantisation_phase_error_rad`)."""
+        from synth.camera.ppn import rgb_to_wrapped_phase
+        from synth.rig.projector import drive_to_emission
+
+        if self.cfg.rig.projector.bit_depth is None:
+            return None
+        cont = drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+        d = (rgb_to_wrapped_phase(self.projector_image.astype(np.float64))
+             - rgb_to_wrapped_phase(np.asarray(cont, dtype=np.float64)))
+        d = np.angle(np.exp(1j * np.asarray(d, dtype=np.float64)))
+        return float(np.sqrt(np.mean(d * d)))
+
     def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
         return camera_setups(self.cfg, self.rig)
 

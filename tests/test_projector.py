@@ -147,6 +147,50 @@ def test_precompensated_pattern_brings_the_error_under_5_mrad(spectral_inputs):
     assert float(np.sqrt(np.mean(e_lut**2))) <= 5e-3
 
 
+@pytest.mark.render
+@pytest.mark.parametrize("bits", [8, 6])
+def test_rendered_quantisation_residual_matches_its_closed_form(spectral_inputs, bits):
+    """The precompensated γ 2.2 pattern shown at ``bits`` bits: the RMS phase error on a rendered
+    plane is the closed form q/√12 propagated through the three-step decoder (the precompensated
+    continuous drive gives 0); uncompensated, the bit depth adds its own closed form to the gamma
+    error (pixel by pixel difference to the continuous drive)."""
+    from synth.rig.projector import quantisation_phase_error_rad
+
+    # iid phases per cell: the default fringe permutation has only 16 distinct phases, whose
+    # quantisation errors are 16 fixed draws, not the uniform distribution (2.39 mrad, not 2.81)
+    gam = "rig.projector.response={model: gamma, gamma: 2.2}"
+    cfg = ProjectorResponseConfig(model="gamma", gamma=2.2)
+    iid = "pattern.scramble=iid_uniform"
+    e, _ = _plane_phase_errors(spectral_inputs, [gam, iid, "pattern.precompensate=true", f"rig.projector.bit_depth={bits}"])
+    e0, _ = _plane_phase_errors(spectral_inputs, [gam, iid, "pattern.precompensate=true", "rig.projector.bit_depth=null"])
+    rms, rms0 = float(np.sqrt(np.mean(e**2))), float(np.sqrt(np.mean(e0**2)))
+    predicted = quantisation_phase_error_rad(bits, cfg, precompensate=True)
+    # an independent check of the closed form: q/(b √18) for a linear response
+    q = 1.0 / (2**bits - 1)
+    assert quantisation_phase_error_rad(bits, ProjectorResponseConfig(model="linear")) == pytest.approx(q / (0.5 * math.sqrt(18)), rel=1e-6)
+    print(f"{bits}-bit precompensated: RMS {rms * 1e3:.3f} mrad on {e.size} px, closed form {predicted * 1e3:.3f} mrad "
+          f"(continuous drive {rms0 * 1e3:.4f} mrad)")
+    assert rms0 < 0.05 * predicted and e.size > 200
+    assert rms == pytest.approx(predicted, rel=0.08)  # ~900 iid cells: their RMS is known to ~3 % (measured 3.4 %, 0.8 %)
+    raw, _ = _plane_phase_errors(spectral_inputs, [gam, iid, f"rig.projector.bit_depth={bits}"])
+    raw0, _ = _plane_phase_errors(spectral_inputs, [gam, iid, "rig.projector.bit_depth=null"])
+    added = float(np.sqrt(np.mean(wrapped(raw - raw0) ** 2)))
+    predicted_raw = quantisation_phase_error_rad(bits, cfg, precompensate=False)
+    print(f"{bits}-bit uncompensated: added RMS {added * 1e3:.3f} mrad, closed form {predicted_raw * 1e3:.3f} mrad")
+    assert added == pytest.approx(predicted_raw, rel=0.15)  # first order: measured 2.9 % (8 bits), 11 % (6 bits)
+
+
+def test_bit_depth_quantises_the_displayed_drive_and_zero_is_refused():
+    from synth.rig.projector import quantise_drive
+
+    d = np.array([0.0, 0.3, 0.5, 1 / 255 * 0.49, 1 / 255 * 0.51, 1.0])
+    np.testing.assert_array_equal(quantise_drive(d, 8) * 255.0, np.round(d * 255.0).astype(np.float32))
+    assert quantise_drive(d, None) is d
+    with pytest.raises(ConfigError, match=r"^rig\.projector\.bit_depth: .*greater than or equal to 1") as exc:
+        config_from_dict({"rig": {"projector": {"bit_depth": 0}}})
+    assert "\n" not in str(exc.value)
+
+
 # --------------------------------------------------------------------------------------------
 # The ambient ratio against the emitted light
 # --------------------------------------------------------------------------------------------
@@ -414,7 +458,7 @@ def projector_dataset(tmp_path_factory):
     cfg = tiny_config(d / "tiny.yaml", seed=2, camera={"sensor": {"auto_exposure_sync": "free"}})
     out = {}
     for name, sets in (("ideal", ["rig.projector.response.model=linear", "rig.projector.optics.model=pinhole",
-                                  "rig.projector.sequence.model=continuous"]),
+                                  "rig.projector.sequence.model=continuous", "rig.projector.bit_depth=null"]),
                        ("device", []),
                        ("phase", ["rig.projector.sequence.start_phase=0.3"])):
         out[name] = d / name
@@ -429,6 +473,17 @@ def test_gt_files_are_identical_whatever_the_projector(projector_dataset):
     for f in GT_FILES:
         assert _digest(s["ideal"] / f) == _digest(s["device"] / f), f
     assert _digest(s["ideal"] / "im0.png") != _digest(s["device"] / "im0.png")
+    # the bit depth and its residual are recorded: the closed form and the pattern's own value
+    import json
+
+    meta = {k: json.loads((v / "meta.json").read_text())["rig"]["projector"] for k, v in s.items()}
+    assert meta["ideal"]["bit_depth"] is None and meta["ideal"]["quantisation_phase_error_rad"] is None
+    from synth.rig.projector import quantisation_phase_error_rad
+
+    assert meta["device"]["bit_depth"] == 8
+    assert meta["device"]["quantisation_phase_error_rad"] == pytest.approx(
+        quantisation_phase_error_rad(8, ProjectorResponseConfig(), precompensate=False))
+    assert 0.5e-3 < meta["device"]["quantisation_phase_error_pattern_rad"] < 5e-3
     # the pattern phase saved with the dataset stays the ideal one
     assert _digest(projector_dataset["ideal"] / "pattern_phase.npy") == _digest(projector_dataset["device"] / "pattern_phase.npy")
 

@@ -316,6 +316,9 @@ def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: Scen
                 "response": ctx.cfg.rig.projector.response.model_dump(mode="json"),
                 "black_level": ctx.cfg.rig.projector.response.black_level,
                 "pattern_precompensated": ctx.cfg.pattern.precompensate,
+                "bit_depth": ctx.cfg.rig.projector.bit_depth,
+                "quantisation_phase_error_rad": ctx.quantisation_phase_error_rad,
+                "quantisation_phase_error_pattern_rad": ctx.quantisation_phase_error_pattern_rad,
                 "sequence": ctx.cfg.rig.projector.sequence.model_dump(mode="json"),
                 "optics": ctx.cfg.rig.projector.optics.model_dump(mode="json"),
                 "defocus_coc_px_at_z_range": [ctx.cfg.rig.projector.optics.circle_of_confusion_px(z, rig.projector.fx_px)
