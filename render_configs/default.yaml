@@ -32,6 +32,10 @@ rig:
     power_w: [0.35, 0.45, 0.3]
     # spectra/ table with columns spd_r, spd_g, spd_b
     spds: projector_led_approx
+    # bits per primary of the displayed drive: the pattern (after pattern.precompensate) is shown
+    # at the levels round(p (2^b - 1)) / (2^b - 1), as a projector shows its 8-bit input (HDMI: 8
+    # bits per channel); null: a continuous drive (round two)
+    bit_depth: 8
     # drive -> light of each primary: model linear|gamma|lut, contrast_ratio (black level),
     # per-primary gain (synth.rig.projector)
     response:

@@ -32,7 +32,7 @@ from synth.render.ground_truth import GroundTruthCheck, check_left_disparity
 from synth.render.passes import RenderedSample, render_sample
 from synth.rig.geometry import StereoRig, build_rig
 from synth.rig.pattern import Pattern, make_pattern
-from synth.scene.config import SceneRig
+from synth.scene.config import SceneRig, projector_mean_emission
 from synth.scene.spec import SceneSpec
 
 __all__ = ["GenerationContext", "camera_setups", "context_for", "render_and_develop"]
@@ -131,13 +131,43 @@ class GenerationContext:
     @functools.cached_property
     def projector_image(self) -> np.ndarray:
         """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
-        the response curve and black level applied to the pattern's drive
-        (:func:`synth.rig.projector.drive_to_emission`; the pattern itself for the linear model).
+        the pattern's drive shown at ``rig.projector.bit_depth``, then the response curve and black
+        level (:func:`synth.rig.projector.displayed_emission`; the pattern itself for the linear
+        model with a continuous drive).
         The rendered passes carry this light; the per-primary gains and the colour sequence scale
         the passes afterwards."""
+        from synth.rig.projector import displayed_emission
+
+        return displayed_emission(self.pattern.rgb, self.cfg.rig.projector)
+
+    @functools.cached_property
+    def quantisation_phase_error_rad(self) -> float | None:
+        """The closed-form RMS phase error the displayed drive's bit depth adds
+        (:func:`synth.rig.projector.quantisation_phase_error_rad`; None for a continuous drive)."""
+        from synth.rig.projector import quantisation_phase_error_rad
+
+        bits = self.cfg.rig.projector.bit_depth
+        if bits is None:
+            return None
+        p = self.cfg.pattern
+        return quantisation_phase_error_rad(bits, self.cfg.rig.projector.response, p.a, p.b, p.precompensate)
+
+    @functools.cached_property
+    def quantisation_phase_error_pattern_rad(self) -> float | None:
+        """The RMS phase error the bit depth adds on this pattern's own pixels: the three-step phase
+        of the emitted image at ``rig.projector.bit_depth`` minus that of the continuous drive
+        (the pattern's phases are a finite set, e.g. 16 for the default fringe permutation, so this
+        differs from the uniform-error closed form :attr:`quantisation_phase_error_rad`)."""
+        from synth.camera.ppn import rgb_to_wrapped_phase
         from synth.rig.projector import drive_to_emission
 
-        return drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+        if self.cfg.rig.projector.bit_depth is None:
+            return None
+        cont = drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+        d = (rgb_to_wrapped_phase(self.projector_image.astype(np.float64))
+             - rgb_to_wrapped_phase(np.asarray(cont, dtype=np.float64)))
+        d = np.angle(np.exp(1j * np.asarray(d, dtype=np.float64)))
+        return float(np.sqrt(np.mean(d * d)))
 
     def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
         return camera_setups(self.cfg, self.rig)
@@ -146,7 +176,7 @@ class GenerationContext:
     def scene_rig(self) -> SceneRig:
         """The scene sampler's view of this rig and pattern (:class:`synth.scene.config.SceneRig`):
         ``sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)``."""
-        return SceneRig.from_rig(self.rig, tuple(self.pattern.rgb.mean(axis=(0, 1))), self.cfg.rig.camera_qe,
+        return SceneRig.from_rig(self.rig, projector_mean_emission(self.projector_image), self.cfg.rig.camera_qe,
                                  self.cfg.rig.projector.spds)
 
 
