@@ -52,11 +52,15 @@ rig:
       contrast_ratio: 1000.0
       # per-primary gain of the light (applied after rendering: sweepable)
       gain: [1.0, 1.0, 1.0]
-    # the DLP colour sequence: model continuous|dlp, frame_rate_hz, cycles_per_frame, segments,
-    # start_phase (synth.rig.projector)
+    # the DLP colour sequence: model continuous|dlp|dlp_bitplane, frame_rate_hz, cycles_per_frame,
+    # segments, start_phase, bitplanes, bitplane_order (synth.rig.projector; after the render
+    # except dlp_bitplane, which is rendered per sample)
     sequence:
-      # a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always on, no time multiplexing)
-      # or 'dlp' (colour segments in turn)
+      # a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always on, no time
+      # multiplexing), 'dlp' (colour segments in turn: a gain per primary, after the render) or
+      # 'dlp_bitplane' (each segment shows its primary's level as binary-weighted bit-planes: an
+      # exposure that cuts a segment sees a level-dependent error; rendered per sample, needs a
+      # fixed exposure)
       model: dlp
       # input frame rate
       frame_rate_hz: 60.0
@@ -67,6 +71,12 @@ rig:
       segments: [[R, 0.32], [G, 0.4], [B, 0.28]]
       # exposure start as a fraction of the frame; None: random per sample, from the sample seed
       start_phase: null
+      # model 'dlp_bitplane': binary-weighted bit-planes per primary (the DMD's pulse-width
+      # modulation depth of the emitted light)
+      bitplanes: 8
+      # model 'dlp_bitplane': order of the bit-planes within each colour segment (msb_first: the
+      # longest plane, weight 2^(b-1)/(2^b-1) of the segment, first)
+      bitplane_order: msb_first
     # the projector lens: model pinhole|thinlens, f_number, focal_length_mm, focus_distance_m,
     # lateral_ca_ppm, distortion (synth.rig.projector)
     optics:

@@ -133,7 +133,11 @@ class GenerateConfig(StrictModel):
         """What the rendered passes depend on (:func:`synth.config_base.render_fingerprint`: every
         field marked as acting at render time); a sweep, which reuses the passes, refuses a variant
         that changes it."""
-        return render_fingerprint(self)
+        fp = render_fingerprint(self)
+        if self.rig.projector.sequence.renders_bitplanes:  # the render holds one exposure's bit-planes
+            fp["camera.sensor.exposure_s (rig.projector.sequence.model dlp_bitplane)"] = [
+                s.exposure_s for s in self.camera.sensors()]
+        return fp
 
 
 # --------------------------------------------------------------------------------------------

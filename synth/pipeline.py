@@ -85,6 +85,8 @@ class GenerationContext:
         grid = np.asarray(WAVELENGTH_GRID_NM)
         if not (np.array_equal(qe.wavelength_nm, grid) and np.array_equal(spd.wavelength_nm, grid)):
             raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
+        if cfg.rig.projector.sequence.renders_bitplanes:
+            _check_bitplane_exposure(cfg)
         return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
 
     @property
@@ -140,6 +142,30 @@ class GenerationContext:
 
         return displayed_emission(self.pattern.rgb, self.cfg.rig.projector)
 
+    def sample_projector_image(self, sample_seed: int) -> np.ndarray:
+        """The emitted image the projector pass of one sample renders: :attr:`projector_image`,
+        except for the sequence model ``dlp_bitplane``, where each pixel carries the light its
+        bit-planes send during this sample's exposure (the fixed ``camera.sensor.exposure_s``,
+        from the sample's start phase: :func:`synth.rig.projector.bitplane_emission`)."""
+        seq = self.cfg.rig.projector.sequence
+        if not seq.renders_bitplanes:
+            return self.projector_image
+        from synth.camera.pipeline import sequence_start_phase
+        from synth.rig.projector import bitplane_emission
+
+        black = self.cfg.rig.projector.response.black_level
+        return bitplane_emission(self.bitplane_levels, seq, black, self.cfg.camera.sensors()[0].exposure_s,
+                                 sequence_start_phase(sample_seed, seq))
+
+    @functools.cached_property
+    def bitplane_levels(self) -> np.ndarray:
+        """The DMD level of each pixel and primary (``dlp_bitplane``), from the displayed light."""
+        from synth.rig.projector import emission_to_bitplane_level
+
+        b = self.cfg.rig.projector.response.black_level
+        return emission_to_bitplane_level((self.projector_image.astype(np.float64) - b) / (1.0 - b),
+                                          self.cfg.rig.projector.sequence)
+
     @functools.cached_property
     def quantisation_phase_error_rad(self) -> float | None:
         """The closed-form RMS phase error the displayed drive's bit depth adds
@@ -180,6 +206,22 @@ class GenerationContext:
                                  self.cfg.rig.projector.spds)
 
 
+def _check_bitplane_exposure(cfg: GenerateConfig) -> None:
+    """``dlp_bitplane`` renders the light of one exposure window, so the exposure must be known
+    before the render: fixed (no auto exposure) and the same for both cameras (triggered
+    together), and long enough to hold a whole bit-plane."""
+    from synth.rig.projector import bitplane_exposure
+
+    sensors = cfg.camera.sensors()
+    if any(s.auto_exposure for s in sensors):
+        raise ConfigError("rig.projector.sequence.model: dlp_bitplane renders one exposure's bit-planes and needs a "
+                          "fixed exposure: set camera.sensor.auto_exposure: false (and camera.sensor.exposure_s)")
+    if sensors[0].exposure_s != sensors[1].exposure_s:
+        raise ConfigError(f"rig.projector.sequence.model: dlp_bitplane needs one exposure for both cameras, got "
+                          f"camera.sensor.exposure_s {sensors[0].exposure_s} and {sensors[1].exposure_s} (right)")
+    bitplane_exposure(cfg.rig.projector.sequence, sensors[0].exposure_s, 0.0)
+
+
 _CONTEXTS: dict[str, GenerationContext] = {}
 
 
@@ -199,7 +241,7 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
                        ) -> tuple[RenderedSample, GroundTruthCheck, tuple[CameraImages, CameraImages]]:
     """Render a spec and develop its images; the GT check is returned (``require_passed`` of
     :mod:`synth.render.ground_truth` refuses a failed one)."""
-    rendered = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed,
+    rendered = render_sample(spec, ctx.rig, ctx.sample_projector_image(seed), ctx.spectra, ctx.cfg.render, seed,
                              lenses=ctx.cfg.camera.lenses())
     check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px, rendered.gt[1])
     t0 = time.perf_counter()

@@ -16,7 +16,9 @@ def test_markers_inherit_down_the_sections():
     assert marker_at(GenerateConfig, ("camera", "sensor", "crosstalk"))[0].acts is Acts.POST_RENDER
     # a post-render field inside a rendered section, and a dataset section with post-render fields
     m, where = marker_at(GenerateConfig, ("rig", "projector", "sequence", "start_phase"))
-    assert m.acts is Acts.POST_RENDER and where == "rig.projector.sequence"
+    # after the render, but at render time for the model dlp_bitplane (issue 21)
+    assert where == "rig.projector.sequence" and m.when == "renders_bitplanes"
+    assert not GenerateConfig().rig.projector.sequence.renders_bitplanes
     assert marker_at(GenerateConfig, ("rig", "projector", "response", "gain"))[0].acts is Acts.POST_RENDER
     assert marker_at(GenerateConfig, ("rig", "projector", "response", "gamma"))[0].acts is Acts.RENDER
     assert marker_at(GenerateConfig, ("export", "write_raw"))[0].acts is Acts.POST_RENDER

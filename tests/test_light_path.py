@@ -190,9 +190,13 @@ def test_projector_image_is_the_emission_of_the_pattern():
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp]))
     drive = ctx.pattern.rgb.astype(np.float64)
     b = 1.0 / 80.0
-    ref = b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8])
+    shown = np.round(drive * 255.0) / 255.0  # the default 8-bit drive (rig.projector.bit_depth)
+    ref = b + (1 - b) * shown ** np.array([2.4, 2.0, 1.8])
     np.testing.assert_allclose(ctx.projector_image, ref, atol=2e-6)  # float32 image: measured 3e-8
-    pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true"]))
+    cont = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "rig.projector.bit_depth=null"]))
+    np.testing.assert_allclose(cont.projector_image, b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8]), atol=2e-6)
+    pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true",
+                                                     "rig.projector.bit_depth=null"]))
     np.testing.assert_allclose(pre.projector_image, b + (1 - b) * drive, atol=2e-6)
 
 

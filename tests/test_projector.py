@@ -266,6 +266,120 @@ def test_half_segment_offset_gives_the_predicted_imbalance():
     assert g[0] > 1.0 > g[1]
 
 
+def test_bitplanes_over_whole_cycles_reproduce_every_level_exactly():
+    from synth.rig.projector import bitplane_emission
+
+    levels = np.arange(256)[:, None].repeat(3, axis=1)
+    for order in ("msb_first", "lsb_first"):
+        seq = ProjectorSequenceConfig(model="dlp_bitplane", bitplane_order=order)
+        for n, phase in ((1, 0.0), (3, 0.13), (4, 0.7), (9, 0.99)):
+            for black in (0.0, 1e-3):
+                got = bitplane_emission(levels, seq, black, n * seq.cycle_s, phase).astype(np.float64)
+                np.testing.assert_allclose(got, black + (1 - black) * levels / 255.0, atol=1e-7)
+
+
+@pytest.mark.parametrize("order, plane", [("msb_first", 7), ("lsb_first", 0), ("msb_first", None)])
+def test_a_cut_red_segment_gives_the_predicted_error_per_level(order, plane):
+    """n cycles plus τ, starting where red starts: red also collects the planes that lie inside
+    τ, each for the part of it that does. For τ = the first plane's length (the MSB with msb_first,
+    the LSB with lsb_first) only that bit counts: ê_R(L) = (n f C L/255 + bit(L)·τ) / (f T);
+    green and blue collect n whole cycles: n C L / (255 T). ``plane=None``: τ = 0.7 of the red
+    segment, msb_first: the MSB plane (128/255 of the segment) whole and part of bit 6's plane
+    (overlaps of a timeline built here)."""
+    from synth.rig.projector import bitplane_emission
+
+    seq = ProjectorSequenceConfig(model="dlp_bitplane", bitplane_order=order)
+    c, f, n = seq.cycle_s, 0.32, 3
+    assert seq.segments[0] == ("R", f)
+    levels = np.arange(256)[:, None].repeat(3, axis=1)
+    if plane is not None:
+        tau = f * c * 2.0**plane / 255.0
+        extra = ((levels[:, 0] >> plane) & 1) * tau
+    else:
+        tau = 0.7 * f * c
+        widths = [f * c * 2.0**j / 255.0 for j in range(7, -1, -1)]  # msb first
+        starts = np.cumsum([0.0] + widths[:-1])
+        extra = sum(((levels[:, 0] >> j) & 1) * np.clip(tau - s0, 0.0, w) for j, s0, w in zip(range(7, -1, -1), starts, widths))
+    t = n * c + tau
+    got = bitplane_emission(levels, seq, 0.0, t, 0.0).astype(np.float64)
+    np.testing.assert_allclose(got[:, 0], (n * f * c * levels[:, 0] / 255.0 + extra) / (f * t), rtol=2e-6, atol=1e-7)
+    np.testing.assert_allclose(got[:, 1:], n * c * levels[:, 1:] / 255.0 / t, rtol=2e-6, atol=1e-7)
+    # unlike the uniform gain of model 'dlp', the error depends on the level
+    uniform = sequence_gains(ProjectorSequenceConfig(), t, 0.0)[0] * levels[:, 0] / 255.0
+    err = got[:, 0] - uniform
+    assert np.ptp(err) > 1e-3 and abs(np.corrcoef(err, levels[:, 0])[0, 1]) < 0.99
+
+
+def test_bitplane_exposure_errors_name_the_key():
+    from synth.pipeline import GenerationContext
+    from synth.config import load_config
+    from synth.rig.projector import bitplane_emission
+
+    seq = ProjectorSequenceConfig(model="dlp_bitplane")
+    shortest = 0.28 * seq.cycle_s / 255.0  # the blue LSB
+    with pytest.raises(ConfigError, match=r"^camera\.sensor\.exposure_s: .* holds no whole bit-plane") as exc:
+        bitplane_emission(np.zeros((1, 3), np.int64), seq, 0.0, 0.9 * shortest, 0.0)
+    assert "\n" not in str(exc.value)
+    bitplane_emission(np.zeros((1, 3), np.int64), seq, 0.0, 1.1 * shortest, 0.0)
+    base = ["rig.resolution_scale=0.05", "rig.projector.sequence.model=dlp_bitplane"]
+    with pytest.raises(ConfigError, match=r"^rig\.projector\.sequence\.model: dlp_bitplane .*auto_exposure: false"):
+        GenerationContext.build(load_config(None, base))
+    with pytest.raises(ConfigError, match=r"camera\.sensor\.exposure_s"):
+        GenerationContext.build(load_config(None, [*base, "camera.sensor.auto_exposure=false",
+                                                   f"camera.sensor.exposure_s={0.5 * shortest!r}"]))
+    # the render depends on the exposure now: a sweep of it is refused
+    a = load_config(None, [*base, "camera.sensor.auto_exposure=false", "camera.sensor.exposure_s=0.01"])
+    b = load_config(None, [*base, "camera.sensor.auto_exposure=false", "camera.sensor.exposure_s=0.02"])
+    assert a.render_fingerprint() != b.render_fingerprint()
+    assert a.rig.projector.sequence.renders_bitplanes
+    plain = load_config(None, ["camera.sensor.exposure_s=0.02"])
+    assert "rig.projector.sequence.start_phase" not in plain.render_fingerprint()
+    assert "rig.projector.sequence.start_phase" in a.render_fingerprint()
+
+
+@pytest.mark.render
+def test_rendered_bitplane_exposure_carries_each_levels_light(spectral_inputs):
+    """generate's render (render_and_develop) of a plane with dlp_bitplane and an exposure of 2.4
+    colour cycles: the phase decoded from the projector pass at each pixel is the phase of the
+    light the pixel's bit-planes send in that window (the model), which differs from the
+    whole-cycle light by tens of mrad."""
+    from synth.config import load_config
+    from synth.pipeline import GenerationContext, render_and_develop
+    from synth.rig.projector import bitplane_emission
+    from synth.scene.analytic import plane_scene
+
+    seq = ProjectorSequenceConfig()
+    t = 2.4 * seq.cycle_s
+    cfg = load_config(None, [f"rig.resolution_scale={SCALE}", f"pattern.cell_px={CELL}", "camera.optics.model=pinhole",
+                             "rig.projector.optics.model=pinhole", "render.projector_spectral=exact",
+                             "rig.projector.response={model: gamma, gamma: 2.2}", "pattern.precompensate=true",
+                             "render.projector_spp=4", "render.projector_max_depth=2", "pattern.scramble=iid_uniform",
+                             "rig.projector.sequence={model: dlp_bitplane, start_phase: 0.05}",
+                             f"camera.sensor={{auto_exposure: false, exposure_s: {t!r}}}"])
+    ctx = GenerationContext.build(cfg)
+    r, _, _ = render_and_develop(ctx, plane_scene(1.0, ambient_radiance_w_m2_sr_nm=0.0), 3)
+    rig, g = ctx.rig, r.gt[0]
+    drives = np.einsum("ck,hwk->hwc", np.linalg.inv(crosstalk_matrix(ctx.spectra, rig.projector.power_w)),
+                       r.projector[0].astype(np.float64))
+    uv = rig.projector.project(g.position_m.astype(np.float64))
+    margin = 0.5 * rig.projector.fx_px / rig.left.fx_px + 1.0
+    fu, fv = np.mod(uv[..., 0] + 0.5, CELL), np.mod(uv[..., 1] + 0.5, CELL)
+    iu, iv = np.rint(uv[..., 0]).astype(int), np.rint(uv[..., 1]).astype(int)
+    h, w = ctx.pattern.phase_rad.shape
+    ok = g.lit & (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    ok &= (fu > margin) & (fu < CELL - margin) & (fv > margin) & (fv < CELL - margin)
+    iu, iv = np.clip(iu, 0, w - 1)[ok], np.clip(iv, 0, h - 1)[ok]
+    # the model at each pixel's level, computed from the levels (not from the context's image)
+    levels = np.rint((ctx.projector_image.astype(np.float64) - 1e-3) / (1 - 1e-3) * 255.0).astype(np.int64)[iv, iu]
+    model = bitplane_emission(levels, seq, 1e-3, t, 0.05).astype(np.float64)
+    whole = ctx.projector_image.astype(np.float64)[iv, iu]
+    measured = decode_phase(drives[ok])
+    cut = float(np.sqrt(np.mean(wrapped(decode_phase(model) - decode_phase(whole)) ** 2)))
+    miss = float(np.sqrt(np.mean(wrapped(measured - decode_phase(model)) ** 2)))
+    print(f"dlp_bitplane at 2.4 cycles: bit-plane phase error {cut * 1e3:.2f} mrad RMS; render vs model {miss * 1e3:.3f} mrad")
+    assert ok.sum() > 200 and cut > 0.02 and miss < 0.05 * cut
+
+
 @pytest.mark.render
 def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs):
     """Through the camera stage (noise off, no WB/CCM, pinhole lens): the light of each primary
@@ -460,7 +574,9 @@ def projector_dataset(tmp_path_factory):
     for name, sets in (("ideal", ["rig.projector.response.model=linear", "rig.projector.optics.model=pinhole",
                                   "rig.projector.sequence.model=continuous", "rig.projector.bit_depth=null"]),
                        ("device", []),
-                       ("phase", ["rig.projector.sequence.start_phase=0.3"])):
+                       ("phase", ["rig.projector.sequence.start_phase=0.3"]),
+                       ("bitplane", ["rig.projector.sequence.model=dlp_bitplane", "camera.sensor.auto_exposure=false",
+                                     "camera.sensor.exposure_s=0.0101"])):
         out[name] = d / name
         run_synth("generate", "--config", str(cfg), "--num", "1", "--out", str(out[name]), "--workers", "1",
                   "--no-progress", *sum((["--set", s] for s in sets), []))
@@ -472,6 +588,7 @@ def test_gt_files_are_identical_whatever_the_projector(projector_dataset):
     s = {k: v / "samples" / "000000" for k, v in projector_dataset.items()}
     for f in GT_FILES:
         assert _digest(s["ideal"] / f) == _digest(s["device"] / f), f
+        assert _digest(s["ideal"] / f) == _digest(s["bitplane"] / f), f
     assert _digest(s["ideal"] / "im0.png") != _digest(s["device"] / "im0.png")
     # the bit depth and its residual are recorded: the closed form and the pattern's own value
     import json

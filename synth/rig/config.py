@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import POST_RENDER, RegistryName, StrictModel, lookup_registry
+from synth.config_base import POST_RENDER, RegistryName, StrictModel, lookup_registry, render_if
 from synth.rig.lens import ProjectorOpticsConfig
 
 __all__ = ["PRIMARIES", "CameraConfig", "PatternConfig", "ProjectorConfig", "ProjectorResponseConfig",
@@ -94,7 +94,10 @@ class ProjectorSequenceConfig(StrictModel):
     """``rig.projector.sequence``: how the primaries share time (applied after rendering)."""
 
     model: RegistryName("synth.rig.projector:PROJECTOR_SEQUENCES") = Field("dlp", description="a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always "
-                       "on, no time multiplexing) or 'dlp' (colour segments in turn)")
+                       "on, no time multiplexing), 'dlp' (colour segments in turn: a gain per primary, after the "
+                       "render) or 'dlp_bitplane' (each segment shows its primary's level as binary-weighted "
+                       "bit-planes: an exposure that cuts a segment sees a level-dependent error; rendered per "
+                       "sample, needs a fixed exposure)")
     frame_rate_hz: float = Field(60.0, gt=1.0, le=1000.0, description="input frame rate")
     cycles_per_frame: int = Field(4, ge=1, le=32, description="colour cycles per frame (the colour rate is "
                                   "frame_rate_hz x cycles_per_frame)")
@@ -104,6 +107,11 @@ class ProjectorSequenceConfig(StrictModel):
         "and every primary appears")
     start_phase: float | None = Field(None, ge=0.0, lt=1.0, description="exposure start as a fraction of the "
                                       "frame; None: random per sample, from the sample seed")
+    bitplanes: int = Field(8, ge=1, le=16, description="model 'dlp_bitplane': binary-weighted bit-planes per "
+                           "primary (the DMD's pulse-width modulation depth of the emitted light)")
+    bitplane_order: Literal["msb_first", "lsb_first"] = Field(
+        "msb_first", description="model 'dlp_bitplane': order of the bit-planes within each colour segment "
+        "(msb_first: the longest plane, weight 2^(b-1)/(2^b-1) of the segment, first)")
 
     @field_validator("segments")
     @classmethod
@@ -114,6 +122,12 @@ class ProjectorSequenceConfig(StrictModel):
         if {p for p, _ in v} != set(PRIMARIES):
             raise ValueError(f"segments: every primary R, G, B must have a segment, got {[p for p, _ in v]}")
         return v
+
+    @property
+    def renders_bitplanes(self) -> bool:
+        """Whether the sequence acts at render time: ``dlp_bitplane`` makes each pixel's collected
+        light a function of its level, rendered per sample (:mod:`synth.rig.projector`)."""
+        return self.model == "dlp_bitplane"
 
     @property
     def cycle_s(self) -> float:
@@ -159,9 +173,10 @@ class ProjectorConfig(StrictModel):
     response: ProjectorResponseConfig = Field(
         default_factory=ProjectorResponseConfig, description="drive -> light of each primary: model linear|gamma|lut, "
         "contrast_ratio (black level), per-primary gain (synth.rig.projector)")
-    sequence: Annotated[ProjectorSequenceConfig, POST_RENDER] = Field(
-        default_factory=ProjectorSequenceConfig, description="the DLP colour sequence: model continuous|dlp, frame_rate_hz, "
-        "cycles_per_frame, segments, start_phase (synth.rig.projector)")
+    sequence: Annotated[ProjectorSequenceConfig, render_if("renders_bitplanes")] = Field(
+        default_factory=ProjectorSequenceConfig, description="the DLP colour sequence: model continuous|dlp|dlp_bitplane, frame_rate_hz, "
+        "cycles_per_frame, segments, start_phase, bitplanes, bitplane_order (synth.rig.projector; after the render "
+        "except dlp_bitplane, which is rendered per sample)")
     optics: ProjectorOpticsConfig = Field(
         default_factory=ProjectorOpticsConfig, description="the projector lens: model pinhole|thinlens, f_number, "
         "focal_length_mm, focus_distance_m, lateral_ca_ppm, distortion (synth.rig.projector)")

@@ -59,6 +59,10 @@ __all__ = [
     "quantise_drive",
     "load_response_lut",
     "response_lut",
+    "bitplane_emission",
+    "bitplane_exposure",
+    "bitplane_timeline",
+    "emission_to_bitplane_level",
     "sequence_gains",
 ]
 
@@ -193,7 +197,24 @@ def displayed_emission(drive: npt.ArrayLike, projector: Any) -> F32Array:
     (float32 ``[..., 3]``): the drive shown at ``projector.bit_depth`` (:func:`quantise_drive`),
     then the response curve and black level (:func:`drive_to_emission`). ``projector``: a
     :class:`synth.rig.config.ProjectorConfig`."""
-    return drive_to_emission(quantise_drive(drive, projector.bit_depth), projector.response)
+    shown = quantise_drive(drive, projector.bit_depth)
+    seq = projector.sequence
+    if not seq.renders_bitplanes:
+        return drive_to_emission(shown, projector.response)
+    # a DLP shows linear light as pulse-width modulation: the light at the DMD's levels
+    levels = emission_to_bitplane_level(drive_to_light(shown, projector.response), seq)
+    b = projector.response.black_level
+    return (b + (1.0 - b) * levels / float(2**seq.bitplanes - 1)).astype(np.float32)
+
+
+def drive_to_light(drive: npt.ArrayLike, cfg: ProjectorResponseConfig) -> np.ndarray:
+    """The response curve alone, ``f_k(p_k)`` (float64 ``[..., 3]``, 0..1, no black level)."""
+    d = np.asarray(drive, dtype=np.float64)
+    model = PROJECTOR_RESPONSES.get_method(cfg.model, key="rig.projector.response.model")
+    out = np.empty(d.shape, dtype=np.float64)
+    for k in range(3):
+        out[..., k] = model.forward(d[..., k], cfg, k)
+    return out
 
 
 def quantisation_phase_error_rad(bit_depth: int, response: ProjectorResponseConfig, a: float = 0.5, b: float = 0.5,
@@ -277,6 +298,87 @@ def _dlp(seq: ProjectorSequenceConfig, exposure_s: float, start_phase: float) ->
     return _on_time(seq, t0, t0 + exposure_s) / (seq.duty() * exposure_s)
 
 
+@PROJECTOR_SEQUENCES.register("dlp_bitplane")
+def _dlp_bitplane(seq: ProjectorSequenceConfig, exposure_s: float, start_phase: float) -> np.ndarray:
+    # the render carries the exposure's light per pixel (bitplane_emission): nothing after it
+    return np.ones(3)
+
+
+def bitplane_timeline(seq: ProjectorSequenceConfig) -> list[tuple[float, float, int, int]]:
+    """The bit-planes of one colour cycle: ``(start, end, primary k, plane j)`` as fractions of the
+    cycle. Each segment ``(primary, f)`` shows that primary's ``b = seq.bitplanes`` planes in
+    ``seq.bitplane_order``, plane j lasting ``f · 2^j / (2^b - 1)`` of the cycle (binary-weighted
+    pulse-width modulation: a level L is on during the planes of its set bits)."""
+    b = seq.bitplanes
+    order = range(b - 1, -1, -1) if seq.bitplane_order == "msb_first" else range(b)
+    out, t = [], 0.0
+    for p, f in seq.segments:
+        k = PRIMARIES.index(p)
+        for j in order:
+            d = f * 2.0**j / (2.0**b - 1.0)
+            out.append((t, t + d, k, j))
+            t += d
+    return out
+
+
+def bitplane_exposure(seq: ProjectorSequenceConfig, exposure_s: float, start_phase: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(O [3, b], on [3])``: seconds of each bit-plane j of each primary k inside the exposure
+    ``[t0, t0 + exposure_s]`` (``t0 = start_phase / frame_rate_hz``), and each primary's on-time.
+    Raises :class:`ConfigError` naming ``camera.sensor.exposure_s`` for an exposure shorter than
+    every bit-plane (it holds no whole plane whatever its start: the collected light is then a
+    sliver of one plane, not a level)."""
+    cyc = seq.cycle_s
+    planes = bitplane_timeline(seq)
+    shortest = min(e - s for s, e, _, _ in planes) * cyc
+    if exposure_s < shortest:
+        raise ConfigError(f"camera.sensor.exposure_s: {exposure_s:g} s holds no whole bit-plane of "
+                          f"rig.projector.sequence (model dlp_bitplane: the shortest plane lasts {shortest:.3g} s)")
+    t0 = float(start_phase) / seq.frame_rate_hz
+    t1 = t0 + exposure_s
+    o = np.zeros((3, seq.bitplanes))
+    n0, n1 = int(np.floor(t0 / cyc)), int(np.floor(t1 / cyc))
+    whole = max(n1 - n0 - 1, 0)  # cycles strictly inside the exposure
+    for s, e, k, j in planes:
+        o[k, j] += whole * (e - s) * cyc
+        for n in {n0, n1}:
+            a, z = (n + s) * cyc, (n + e) * cyc
+            o[k, j] += max(0.0, min(z, t1) - max(a, t0))
+    on = _on_time(seq, t0, t1)
+    return o, on
+
+
+def emission_to_bitplane_level(light: npt.ArrayLike, seq: ProjectorSequenceConfig) -> np.ndarray:
+    """The DMD level of relative light ``light`` (0..1, before the black level): ``round(l (2^b - 1))``,
+    int64."""
+    n = 2**seq.bitplanes - 1
+    return np.rint(np.clip(np.asarray(light, dtype=np.float64), 0.0, 1.0) * n).astype(np.int64)
+
+
+def bitplane_emission(levels: np.ndarray, seq: ProjectorSequenceConfig, black_level: float, exposure_s: float,
+                      start_phase: float) -> F32Array:
+    """The light each pixel sends during one camera exposure, relative to what an exposure of the
+    same length collects on average from full white (float32 ``[..., 3]``; the normalisation of
+    :func:`sequence_gains`, so a whole number of colour cycles gives back the displayed light
+    ``black + (1 - black) L / (2^b - 1)`` exactly)::
+
+        ê_k = black · on_k / (d_k T) + (1 - black) · Σ_j bit_j(L_k) · O_kj / (d_k T)
+
+    ``levels``: the DMD levels ``L_k`` (:func:`emission_to_bitplane_level`), ``O_kj`` the
+    seconds of plane j of primary k inside the exposure (:func:`bitplane_exposure`), ``on_k``
+    the primary's on-time (the black level leaks through the whole segment), ``d_k`` its duty
+    and ``T = exposure_s``."""
+    o, on = bitplane_exposure(seq, exposure_s, start_phase)
+    norm = seq.duty() * exposure_s
+    lv = np.asarray(levels, dtype=np.int64)
+    out = np.empty(lv.shape, dtype=np.float64)
+    for k in range(3):
+        acc = np.zeros(lv.shape[:-1])
+        for j in range(seq.bitplanes):
+            acc += ((lv[..., k] >> j) & 1) * o[k, j]
+        out[..., k] = (black_level * on[k] + (1.0 - black_level) * acc) / norm[k]
+    return out.astype(np.float32)
+
+
 def sequence_gains(seq: ProjectorSequenceConfig, exposure_s: float, start_phase: float) -> np.ndarray:
     """Gain of each primary (R, G, B) for an exposure of ``exposure_s`` starting at ``start_phase``
     (fraction of a frame): its on-time inside the exposure over the on-time an exposure of the
@@ -326,15 +428,74 @@ def response_lut_csv(n: int = 256) -> str:
     return "\n".join(lines) + "\n"
 
 
+def bitplane_phase_error_curve(exposures_s: list[float], projector: Any, drive: np.ndarray, n_phases: int = 64,
+                               a: float = 0.5, b: float = 0.5) -> list[dict[str, float]]:
+    """RMS three-step phase error the colour sequence adds, per exposure time, over ``n_phases``
+    start phases spread evenly over a frame, on the pixels of a pattern's ``drive`` [H, W, 3]:
+    with model ``dlp`` (a uniform gain per primary) and ``dlp_bitplane`` (each pixel's bit-planes
+    inside the window), both against the whole-cycle light (what a synchronised exposure sees),
+    and the part of ``dlp_bitplane`` beyond the uniform gains (its phase minus that of ``dlp``: what
+    no per-primary gain calibration removes).
+    Evaluated on the pattern's distinct level triplets, weighted by their pixel counts."""
+    from synth.camera.ppn import rgb_to_wrapped_phase
+
+    seq_b = projector.sequence.model_copy(update={"model": "dlp_bitplane"})
+    seq_d = projector.sequence.model_copy(update={"model": "dlp"})
+    pcfg = projector.model_copy(update={"sequence": seq_b})
+    whole = displayed_emission(drive, pcfg).astype(np.float64).reshape(-1, 3)
+    uniq, counts = np.unique(whole, axis=0, return_counts=True)
+    w = counts / counts.sum()
+    black = projector.response.black_level
+    levels = emission_to_bitplane_level((uniq - black) / (1.0 - black), seq_b)
+    ref = rgb_to_wrapped_phase(uniq)
+    rows = []
+    for t in exposures_s:
+        err_d, err_b, err_x = [], [], []
+        for i in range(n_phases):
+            phase = (i + 0.5) / n_phases
+            g = sequence_gains(seq_d, t, phase)
+            phi_d = rgb_to_wrapped_phase(uniq * g)
+            phi_b = rgb_to_wrapped_phase(bitplane_emission(levels, seq_b, black, t, phase).astype(np.float64))
+            err_d.append(np.angle(np.exp(1j * (phi_d - ref))))
+            err_b.append(np.angle(np.exp(1j * (phi_b - ref))))
+            err_x.append(np.angle(np.exp(1j * (phi_b - phi_d))))
+        rms = [float(np.sqrt(np.mean([np.sum(w * e**2) for e in errs]))) for errs in (err_d, err_b, err_x)]
+        rows.append({"exposure_s": t, "cycles": t / seq_b.cycle_s, "dlp_rad": rms[0], "dlp_bitplane_rad": rms[1],
+                     "bitplane_beyond_gains_rad": rms[2]})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
     from pathlib import Path
 
     parser = argparse.ArgumentParser(prog="python -m synth.rig.projector",
-                                     description="Regenerate the shipped projector response table.")
-    parser.add_argument("--write-lut", metavar="DIR", type=Path, required=True, help="output directory (spectra/)")
+                                     description="Regenerate the shipped projector response table, or print the "
+                                     "phase error of the DLP colour sequence against exposure time.")
+    parser.add_argument("--write-lut", metavar="DIR", type=Path, help="output directory (spectra/)")
+    parser.add_argument("--bitplane-curve", action="store_true", help="print the RMS phase error of models dlp and "
+                        "dlp_bitplane against exposure time on the default pattern (a markdown table)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (with "
+                        "--bitplane-curve), e.g. pattern.precompensate=true")
     args = parser.parse_args(argv)
+    if args.bitplane_curve:
+        from synth.config import load_config
+        from synth.rig.pattern import make_pattern
+
+        cfg = load_config(None, args.set)
+        pattern = make_pattern(cfg.pattern, cfg.rig.projector.response)
+        c = cfg.rig.projector.sequence.cycle_s
+        exposures = [0.25 * c, 0.5 * c, 0.75 * c, c, 1.5 * c, 2.5 * c, 4 * c, 4.5 * c, 8.5 * c, 12.5 * c, 24.5 * c]
+        print("| exposure (ms) | colour cycles | dlp: uniform gains (mrad RMS) | dlp_bitplane (mrad RMS) "
+              "| dlp_bitplane beyond the gains (mrad RMS) |")
+        print("|---:|---:|---:|---:|---:|")
+        for r in bitplane_phase_error_curve(exposures, cfg.rig.projector, pattern.rgb, a=cfg.pattern.a, b=cfg.pattern.b):
+            print(f"| {r['exposure_s'] * 1e3:.3f} | {r['cycles']:.2f} | {r['dlp_rad'] * 1e3:.1f} "
+                  f"| {r['dlp_bitplane_rad'] * 1e3:.1f} | {r['bitplane_beyond_gains_rad'] * 1e3:.1f} |")
+        return 0
+    if args.write_lut is None:
+        parser.error("give --write-lut DIR or --bitplane-curve")
     args.write_lut.mkdir(parents=True, exist_ok=True)
     path = args.write_lut / "projector_response_dlp_approx.csv"
     path.write_text(response_lut_csv(), encoding="utf-8")
