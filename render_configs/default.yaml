@@ -93,6 +93,19 @@ rig:
       # radial distortion (k1, k2) of the projected image on normalised coordinates (positive:
       # pincushion)
       distortion: [0.02, 0.0]
+      # (vertical, horizontal) shift of the projected image's centre from the lens axis, as a
+      # fraction of half the image's height / width (the projector industry's offset: 1.0 = '100
+      # %', the image's bottom edge on the axis; positive: up, right). Real DLPs sit at 100-120 %
+      # vertical (TI pico designs, the XGIMI class), which, untilted, lights only the upper half
+      # of the rig's views: the rig's projector has no tilt, so the default 0 stands for a
+      # projector aimed at the views (labelled choice, not a measurement); shifts are rounded to
+      # whole projector pixels
+      lens_offset: [0.0, 0.0]
+      # relative illumination cos^n(θ) of the projected image (θ from the lens axis; 4: the
+      # natural cos⁴ law). thinlens default 2: 0.81 at the corner of the default image, inside the
+      # 75-90 % ANSI uniformity of small DLP datasheets (projection lenses beat cos⁴, 0.66 there,
+      # by design); an approximation, not a measurement
+      falloff_exponent: 2.0
       # how the thin lens's defocus is rendered: 'prefiltered' (the pattern blurred by the circle
       # of confusion at each point's distance, from a stack of disc-blurred patterns blended
       # between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random

@@ -87,6 +87,8 @@ class GenerationContext:
             raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
         if cfg.rig.projector.sequence.renders_bitplanes:
             _check_bitplane_exposure(cfg)
+        if any(cfg.rig.projector.optics.lens_offset):
+            _check_projector_lights_the_views(cfg, rig)
         return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
 
     @property
@@ -202,8 +204,9 @@ class GenerationContext:
     def scene_rig(self) -> SceneRig:
         """The scene sampler's view of this rig and pattern (:class:`synth.scene.config.SceneRig`):
         ``sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)``."""
-        return SceneRig.from_rig(self.rig, projector_mean_emission(self.projector_image), self.cfg.rig.camera_qe,
-                                 self.cfg.rig.projector.spds)
+        return SceneRig.from_rig(self.rig, projector_mean_emission(self.projector_image,
+                                                                   self.rig.projector.centre_relative_illumination()),
+                                 self.cfg.rig.camera_qe, self.cfg.rig.projector.spds)
 
 
 def _check_bitplane_exposure(cfg: GenerateConfig) -> None:
@@ -220,6 +223,24 @@ def _check_bitplane_exposure(cfg: GenerateConfig) -> None:
         raise ConfigError(f"rig.projector.sequence.model: dlp_bitplane needs one exposure for both cameras, got "
                           f"camera.sensor.exposure_s {sensors[0].exposure_s} and {sensors[1].exposure_s} (right)")
     bitplane_exposure(cfg.rig.projector.sequence, sensors[0].exposure_s, 0.0)
+
+
+def _check_projector_lights_the_views(cfg: GenerateConfig, rig: StereoRig) -> None:
+    """A lens offset moves the projected image; refuse one that leaves no part of the left
+    camera's view lit anywhere in the working range (``scene.z_range_m``)."""
+    p, cam = rig.projector, rig.left
+    cx, cy = p.principal_point_px
+    for z in cfg.scene.z_range_m:
+        # the image's and the view's rectangles on the plane at depth z (rig frame)
+        px0, px1 = (p.centre_m[0] + z * (u - cx) / p.fx_px for u in (-0.5, p.width_px - 0.5))
+        py0, py1 = (p.centre_m[1] + z * (v - cy) / p.fx_px for v in (-0.5, p.height_px - 0.5))
+        vx0, vx1 = (z * (u - cam.cx_px) / cam.fx_px for u in (-0.5, cam.width_px - 0.5))
+        vy0, vy1 = (z * (v - cam.cy_px) / cam.fy_px for v in (-0.5, cam.height_px - 0.5))
+        if min(px1, vx1) > max(px0, vx0) and min(py1, vy1) > max(py0, vy0):
+            return
+    raise ConfigError(f"rig.projector.optics.lens_offset: {list(cfg.rig.projector.optics.lens_offset)} moves the "
+                      f"projected image out of the left camera's view at every depth of scene.z_range_m "
+                      f"{list(cfg.scene.z_range_m)}: nothing would be lit")
 
 
 _CONTEXTS: dict[str, GenerationContext] = {}

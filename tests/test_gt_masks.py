@@ -36,7 +36,9 @@ BOARD_W_M, BOARD_H_M = 0.08, 0.2
 
 @pytest.fixture(scope="module")
 def rig():
-    return build_rig(RigConfig(resolution_scale=0.05), PROJ_W, PROJ_H)
+    # no lens fall-off (rig.projector.optics.falloff_exponent): the lit pixels' closed form below is
+    # the uniform irradiance of a fronto-parallel plane
+    return build_rig(RigConfig(resolution_scale=0.05, projector={"optics": {"falloff_exponent": 0.0}}), PROJ_W, PROJ_H)
 
 
 @pytest.fixture(scope="module")

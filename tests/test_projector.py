@@ -202,6 +202,8 @@ def test_bit_depth_quantises_the_displayed_drive_and_zero_is_refused():
     ("gamma 2.2 precompensated", ["rig.projector.response={model: gamma, gamma: 2.2}", "pattern.precompensate=true"]),
     ("shipped LUT", ["rig.projector.response={model: lut}"]),
     ("shipped LUT precompensated", ["rig.projector.response={model: lut}", "pattern.precompensate=true"]),
+    ("offset lens with fall-off", ["rig.projector.response={model: gamma, gamma: 2.2}",
+                                   "rig.projector.optics={model: pinhole, lens_offset: [0.6, 0.2], falloff_exponent: 4}"]),
 ])
 def test_ambient_ratio_label_equals_the_rendered_ratio(spectral_inputs, name, sets):
     """A white plane at the reference depth under the real pattern and a constant environment
@@ -213,11 +215,11 @@ def test_ambient_ratio_label_equals_the_rendered_ratio(spectral_inputs, name, se
     from synth.render.passes import render_sample
     from synth.scene.analytic import plane_scene
     from synth.scene.config import SceneSamplerConfig
-    from synth.scene.layouts import sample_ambient
+    from synth.scene.layouts import reference_point, sample_ambient
 
-    cfg = load_config(None, ["rig.resolution_scale=0.05", "camera.optics.model=pinhole",
-                             "rig.projector.optics.model=pinhole", "render.projector_spp=4", "render.ambient_spp=16",
-                             "render.projector_max_depth=2", *sets])
+    optics = [] if any(x.startswith("rig.projector.optics") for x in sets) else ["rig.projector.optics.model=pinhole"]
+    cfg = load_config(None, ["rig.resolution_scale=0.05", "camera.optics.model=pinhole", *optics,
+                             "render.projector_spp=4", "render.ambient_spp=16", "render.projector_max_depth=2", *sets])
     ctx = GenerationContext.build(cfg)
     ratio = 0.2
     scfg = SceneSamplerConfig(ambient_setups={"constant": 1.0}, ambient_ratio_range=(ratio, ratio),
@@ -226,7 +228,18 @@ def test_ambient_ratio_label_equals_the_rendered_ratio(spectral_inputs, name, se
     spec = plane_scene(scfg.ambient_reference_z_m).model_copy(update={"ambient": amb})
     r = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, cfg.render, 1)
     lit = cv2.erode(r.gt[0].lit.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    measured = float(r.ambient[0][lit].astype(np.float64).sum() / r.projector[0][lit].astype(np.float64).sum())
+    proj = r.projector[0].astype(np.float64)
+    p = ctx.rig.projector
+    if p.optics.falloff_exponent > 0:  # undo the fall-off to the image centre's (the closed form, per pixel)
+        uv = p.project(r.gt[0].position_m.astype(np.float64))
+        cx, cy = p.principal_point_px
+        f2 = p.fx_px**2
+        ri = (f2 / (f2 + (uv[..., 0] - cx) ** 2 + (uv[..., 1] - cy) ** 2)) ** (0.5 * p.optics.falloff_exponent)
+        proj = proj / np.where(lit, ri, 1.0)[..., None] * p.centre_relative_illumination()
+        # the reference point lies on the image centre's ray
+        ref = reference_point(scfg, ctx.scene_rig)
+        assert np.allclose(p.project(ref[None])[0], [(p.width_px - 1) / 2, (p.height_px - 1) / 2])
+    measured = float(r.ambient[0][lit].astype(np.float64).sum() / proj[lit].sum())
     # the round-two label weighted each primary by its mean drive: how far off that was
     drive = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3).mean(axis=0)
     emitted = np.asarray(ctx.scene_rig.projector_mean_emission)
@@ -469,7 +482,8 @@ def projector_defocus(spectral_inputs):
     from synth.scene.analytic import plane_scene
 
     out = {}
-    lens = "{model: thinlens, f_number: 1.0, focal_length_mm: 12.0, focus_distance_m: 1.0, lateral_ca_ppm: [0, 0, 0], distortion: [0, 0]}"
+    lens = ("{model: thinlens, f_number: 1.0, focal_length_mm: 12.0, focus_distance_m: 1.0, lateral_ca_ppm: [0, 0, 0], "
+            "distortion: [0, 0], falloff_exponent: 0}")
     for name, optics in (("pin", "{model: pinhole}"), ("thin", lens)):
         cfg = load_config(None, ["rig.resolution_scale=0.15", "pattern={scramble: none, cell_px: 4, period_cells: 10}",
                                  "camera.optics.model=pinhole", f"rig.projector.optics={optics}",
@@ -504,6 +518,87 @@ def test_projector_defocus_follows_its_circle_of_confusion(projector_defocus):
     # in focus: as sharp as the pinhole projector, and the same light
     assert _modulation(r["thin", 1.0]) / _modulation(r["pin", 1.0]) == pytest.approx(1.0, abs=0.02)
     assert float(r["thin", 1.0].mean()) == pytest.approx(float(r["pin", 1.0].mean()), rel=0.01)
+
+
+def _offset_render(spectral_inputs, offset, falloff: float = 0.0, scale: float = 0.1):
+    from synth.config import load_config
+    from synth.pipeline import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.analytic import plane_scene
+
+    cfg = load_config(None, [f"rig.resolution_scale={scale}", "camera.optics.model=pinhole",
+                             f"rig.projector.optics={{model: pinhole, lens_offset: {list(offset)}, falloff_exponent: {falloff}}}",
+                             "render.projector_spp=4", "render.projector_max_depth=2"])
+    ctx = GenerationContext.build(cfg)
+    white = np.ones_like(ctx.projector_image)
+    r = render_sample(plane_scene(1.0, ambient_radiance_w_m2_sr_nm=0.0), ctx.rig, white, ctx.spectra, cfg.render, 1,
+                      passes=("projector",))
+    return ctx.rig, r
+
+
+@pytest.mark.render
+def test_lens_offset_moves_the_lit_region_by_the_predicted_rows(spectral_inputs):
+    """An image shifted up by half its half-height (offset 0.5, '50 %'): on a plane at 1 m the GT
+    lit mask is the offset frustum computed here from the pinhole geometry, its lower edge moves
+    up by (f_cam / f_proj) · 0.5 · H/2 camera rows, and the rendered light (a white slide) moves
+    with it, with the same irradiance where both images light the plane."""
+    rig0, r0 = _offset_render(spectral_inputs, (0.0, 0.0))
+    rig1, r1 = _offset_render(spectral_inputs, (0.5, 0.0))
+    cam, p = rig1.left, rig1.projector
+    assert p.principal_point_px == ((p.width_px - 1) / 2, (p.height_px - 1) / 2 + 180)
+    rows, cols = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(np.float64)
+    x, y = (cols - cam.cx_px) / cam.fx_px, (rows - cam.cy_px) / cam.fy_px  # on the plane z = 1
+    u = p.fx_px * (x - p.centre_m[0]) + (p.width_px - 1) / 2
+    v = p.fx_px * (y - p.centre_m[1]) + (p.height_px - 1) / 2 + 180
+    predicted = (u >= -0.5) & (u < p.width_px - 0.5) & (v >= -0.5) & (v < p.height_px - 0.5)
+    assert np.array_equal(r1.gt[0].lit, predicted)
+    col = cam.width_px // 2
+    bottom = [int(np.nonzero(r.gt[0].lit[:, col])[0].max()) for r in (r0, r1)]
+    shift = cam.fy_px / p.fx_px * 0.5 * p.height_px / 2
+    print(f"lens offset 0.5: lit region's lower edge at row {bottom[0]} -> {bottom[1]}, predicted shift {-shift:.2f} rows")
+    assert abs((bottom[1] - bottom[0]) + shift) <= 1.0 and shift > 4
+    # the light follows: dark where unlit (away from the edge), the same irradiance where both are lit
+    lit0, lit1 = (cv2.erode(r.gt[0].lit.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) for r in (r0, r1))
+    dark1 = ~cv2.dilate(r1.gt[0].lit.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    a, b = r0.projector[0].astype(np.float64), r1.projector[0].astype(np.float64)
+    assert dark1.sum() > 100 and np.all(b[dark1] == 0.0)
+    both = lit0 & lit1
+    np.testing.assert_allclose(b[both], a[both], rtol=1e-5)
+    assert rig0.projector.canvas_px == (1280, 720, 0, 0) and rig1.projector.canvas_px == (1280, 1080, 0, 0)
+
+
+@pytest.mark.render
+def test_projector_falloff_follows_cos_n_of_the_angle_from_the_axis(spectral_inputs):
+    """cos⁴θ with an offset lens: the rendered white plane divided by the same without fall-off is
+    (f² / (f² + (u - cx)² + (v - cy)²))² at each pixel's projector point (nearest lookup: the
+    projector pixel's centre), the axis (cx, cy) at the offset principal point."""
+    # the image below and right of the axis: the slide sits in the lower right of the axis's frustum
+    rig, r4 = _offset_render(spectral_inputs, (-0.5, 0.3), falloff=4.0)
+    _, r0 = _offset_render(spectral_inputs, (-0.5, 0.3), falloff=0.0)
+    p = rig.projector
+    cx, cy = p.principal_point_px
+    assert (cx, cy) == ((p.width_px - 1) / 2 - 192, (p.height_px - 1) / 2 - 180)
+    assert p.canvas_px == (1280 + 384, 720 + 360, 384, 360)
+    uv = np.rint(p.project(r4.gt[0].position_m.astype(np.float64)))
+    lit = cv2.erode(r4.gt[0].lit.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    f2 = p.fx_px**2
+    predicted = (f2 / (f2 + (uv[..., 0] - cx) ** 2 + (uv[..., 1] - cy) ** 2)) ** 2
+    ratio = r4.projector[0].astype(np.float64).sum(-1)[lit] / r0.projector[0].astype(np.float64).sum(-1)[lit]
+    err = np.abs(ratio - predicted[lit])
+    print(f"cos^4 fall-off: {int(lit.sum())} px, ratio {ratio.min():.4f}..{ratio.max():.4f}, max |error| {err.max():.2e}")
+    assert lit.sum() > 500 and ratio.min() < 0.8 and err.max() < 2e-3
+
+
+def test_a_lens_offset_that_lights_nothing_is_refused():
+    from synth.config import load_config
+    from synth.pipeline import GenerationContext
+
+    with pytest.raises(ConfigError, match=r"^rig\.projector\.optics\.lens_offset: \[6\.0, 0\.0\] .*nothing would be lit") as exc:
+        GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", "rig.projector.optics.lens_offset=[6, 0]"]))
+    assert "\n" not in str(exc.value)
+    with pytest.raises(ConfigError, match=r"rig\.projector\.optics\.lens_offset"):
+        load_config(None, ["rig.projector.optics.lens_offset=[11, 0]"])
+    GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", "rig.projector.optics.lens_offset=[1.2, 0]"]))
 
 
 def test_projector_lens_defaults_and_circle_of_confusion():

@@ -310,6 +310,7 @@ def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: Scen
             "projector": {
                 "centre_m": rig.projector.centre_m,
                 "fov_x_deg": rig.projector.fov_x_deg,
+                "principal_point_px": list(rig.projector.principal_point_px),
                 "width_px": rig.projector.width_px,
                 "height_px": rig.projector.height_px,
                 "power_w": rig.projector.power_w,

@@ -316,23 +316,41 @@ def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: Spectral
     step = float(wl[1] - wl[0])
     if not np.allclose(np.diff(wl), step):
         raise ValueError("projector spectra must lie on a regular wavelength grid")
-    warps = slide_warps(proj.optics, proj.width_px, proj.height_px, proj.fov_x_deg)
-    tex.configure(pattern_rgb, float(wl[0]), step, coeffs, warps, filter_mode)
+    slide = projector_slide(pattern_rgb, proj)
+    warps = slide_warps(proj.optics, slide.shape[1], slide.shape[0], proj.canvas_fov_x_deg)
+    tex.configure(slide, float(wl[0]), step, coeffs, warps, filter_mode)
     return tex
+
+
+def projector_slide(pattern_rgb: np.ndarray, proj) -> np.ndarray:
+    """What the rendered projector shows: the emitted image times the lens's fall-off
+    (:meth:`~synth.rig.geometry.Projector.relative_illumination`), placed in the frustum centred
+    on the lens axis (:attr:`~synth.rig.geometry.Projector.canvas_px`, dark outside the image),
+    so that a lens offset moves the image off the axis and the lens's distortion and lateral
+    colour act radially about the axis. Without either, the emitted image itself (bit for bit)."""
+    img = pattern_rgb
+    if proj.optics is not None and proj.optics.falloff_exponent > 0:
+        img = (np.asarray(img, dtype=np.float32) * proj.relative_illumination()[..., None]).astype(np.float32)
+    w, h, left, top = proj.canvas_px
+    if (w, h) == (proj.width_px, proj.height_px):
+        return img
+    canvas = np.zeros((h, w, 3), dtype=np.float32)
+    canvas[top:top + proj.height_px, left:left + proj.width_px] = img
+    return canvas
 
 
 def projector_dict(texture, rig: StereoRig) -> dict[str, Any]:
     """The projector emitter: Mitsuba's ``projector`` (a pinhole: same mapping as ``perspective``)
     or, with a thin-lens projector lens, ``synth_thinlens_projector`` (defocus)."""
     proj = rig.projector
-    d = {"type": "projector", "irradiance": texture, "fov": proj.fov_x_deg, "fov_axis": "x",
+    d = {"type": "projector", "irradiance": texture, "fov": proj.canvas_fov_x_deg, "fov_axis": "x",
          "to_world": cv_camera_to_world(proj.centre_m)}
     if proj.optics is not None and proj.optics.thin_lens:
         thinlens_projector_class()
         if proj.optics.defocus == "prefiltered":
             step, n = proj.optics.defocus_levels(proj.fx_px)
             texture.configure_defocus(step, n)
-        d = {"type": "synth_thinlens_projector", "irradiance": texture, "fov": proj.fov_x_deg,
+        d = {"type": "synth_thinlens_projector", "irradiance": texture, "fov": proj.canvas_fov_x_deg,
              "to_world": cv_camera_to_world(proj.centre_m), "aperture_radius": proj.optics.aperture_radius_m,
              "focus_distance": float(proj.optics.focus_distance_m), "defocus": proj.optics.defocus}
     return d

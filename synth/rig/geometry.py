@@ -66,10 +66,56 @@ class Projector:
     centre_m: tuple[float, float, float]
     power_w: tuple[float, float, float]
     optics: ProjectorOpticsConfig | None = None
+    #: (x, y) projector pixels from the image centre to the lens axis (whole pixels; the lens
+    #: offset, :attr:`ProjectorOpticsConfig.lens_offset`): an image above the axis has y > 0
+    axis_offset_px: tuple[int, int] = (0, 0)
 
     @property
     def fx_px(self) -> float:
         return 0.5 * self.width_px / math.tan(math.radians(self.fov_x_deg) / 2.0)
+
+    @property
+    def principal_point_px(self) -> tuple[float, float]:
+        """(cx, cy): where the lens axis meets the image, projector pixel coordinates."""
+        return ((self.width_px - 1) / 2.0 + self.axis_offset_px[0], (self.height_px - 1) / 2.0 + self.axis_offset_px[1])
+
+    @property
+    def canvas_px(self) -> tuple[int, int, int, int]:
+        """(width, height, left, top) of the frustum centred on the lens axis that holds the image:
+        the slide padded with dark pixels (``left``, ``top``: the image's first column and row in
+        it). The renderer's projector is this symmetric frustum."""
+        ox, oy = self.axis_offset_px
+        w, h = self.width_px + 2 * abs(ox), self.height_px + 2 * abs(oy)
+        return w, h, max(-2 * ox, 0), max(-2 * oy, 0)
+
+    @property
+    def canvas_fov_x_deg(self) -> float:
+        """Horizontal field of view of :attr:`canvas_px` (the image's own without a lens offset)."""
+        if self.canvas_px[0] == self.width_px:
+            return self.fov_x_deg
+        return math.degrees(2.0 * math.atan(0.5 * self.canvas_px[0] / self.fx_px))
+
+    def relative_illumination(self) -> np.ndarray:
+        """[H, W] float32: the lens's fall-off ``cos^n θ`` at each image pixel (θ of its ray from the
+        lens axis, ``n = optics.falloff_exponent``; 1 everywhere for n = 0)."""
+        n = 0.0 if self.optics is None else float(self.optics.falloff_exponent)
+        cx, cy = self.principal_point_px
+        u = np.arange(self.width_px, dtype=np.float64) - cx
+        v = np.arange(self.height_px, dtype=np.float64) - cy
+        f2 = self.fx_px**2
+        cos2 = f2 / (f2 + u[None, :] ** 2 + v[:, None] ** 2)
+        return (cos2 ** (0.5 * n)).astype(np.float32)
+
+    def centre_relative_illumination(self) -> float:
+        """The fall-off ``cos^n θ`` towards the image centre (1 without a lens offset)."""
+        n = 0.0 if self.optics is None else float(self.optics.falloff_exponent)
+        tx, ty = self.image_centre_tan()
+        return float((1.0 / (1.0 + tx * tx + ty * ty)) ** (0.5 * n))
+
+    def image_centre_tan(self) -> tuple[float, float]:
+        """(x/z, y/z) of the ray through the image centre (0, 0 without a lens offset)."""
+        cx, cy = self.principal_point_px
+        return (((self.width_px - 1) / 2.0 - cx) / self.fx_px, ((self.height_px - 1) / 2.0 - cy) / self.fx_px)
 
     @property
     def image_plane_area_m2(self) -> float:
@@ -81,7 +127,7 @@ class Projector:
         """Rig-frame points [..., 3] -> projector pixel coordinates (u, v), centres at integers."""
         p = np.asarray(points_m, dtype=np.float64) - np.asarray(self.centre_m)
         f = self.fx_px
-        cx, cy = (self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0
+        cx, cy = self.principal_point_px
         return np.stack([f * p[..., 0] / p[..., 2] + cx, f * p[..., 1] / p[..., 2] + cy], -1)
 
 
@@ -153,5 +199,8 @@ def build_rig(cfg: RigConfig, projector_width_px: int, projector_height_px: int)
         centre_m=(x_off, p.y_offset_m, 0.0),
         power_w=tuple(p.power_w),
         optics=p.optics,
+        # the image above the axis (offset up, +) puts the axis below the image centre (+v)
+        axis_offset_px=(-int(round(p.optics.lens_offset[1] * projector_width_px / 2.0)),
+                        int(round(p.optics.lens_offset[0] * projector_height_px / 2.0))),
     )
     return StereoRig(cameras=cams, projector=proj, baseline_m=cfg.baseline_m, resolution_scale=cfg.resolution_scale)

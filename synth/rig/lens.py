@@ -325,7 +325,7 @@ def disc_kernel(diameter_px: float, oversample: int = 16) -> np.ndarray:
 
 _PROJ_IDEAL: dict[str, Any] = {
     "f_number": 1.8, "focal_length_mm": 6.1, "focus_distance_m": 0.75,
-    "lateral_ca_ppm": (0.0, 0.0, 0.0), "distortion": (0.0, 0.0),
+    "lateral_ca_ppm": (0.0, 0.0, 0.0), "distortion": (0.0, 0.0), "falloff_exponent": 0.0,
 }
 
 
@@ -342,8 +342,8 @@ DEFOCUS_STACK_MAX_LEVELS = 17
 PROJECTOR_LENS_MODELS: Registry[LensModel] = Registry("projector lens model")
 PROJECTOR_LENS_MODELS.add("pinhole", LensModel("pinhole", False, dict(_PROJ_IDEAL), "an ideal pinhole projector"))
 PROJECTOR_LENS_MODELS.add("thinlens", LensModel("thinlens", True, {
-    **_PROJ_IDEAL, "lateral_ca_ppm": (400.0, 0.0, -500.0), "distortion": (0.02, 0.0)},
-    "a pico-projector lens at f/1.8 focused at 0.75 m: defocus, lateral colour, radial distortion"))
+    **_PROJ_IDEAL, "lateral_ca_ppm": (400.0, 0.0, -500.0), "distortion": (0.02, 0.0), "falloff_exponent": 2.0},
+    "a pico-projector lens at f/1.8 focused at 0.75 m: defocus, lateral colour, radial distortion, cos² fall-off"))
 
 
 class ProjectorOpticsConfig(LensConfig):
@@ -360,6 +360,18 @@ class ProjectorOpticsConfig(LensConfig):
         (0.0, 0.0, 0.0), description="radial magnification of the R, G, B slide images, ppm")
     distortion: tuple[float, float] = Field((0.0, 0.0), description="radial distortion (k1, k2) of the projected "
                                             "image on normalised coordinates (positive: pincushion)")
+    lens_offset: tuple[float, float] = Field(
+        (0.0, 0.0), description="(vertical, horizontal) shift of the projected image's centre from the lens axis, "
+        "as a fraction of half the image's height / width (the projector industry's offset: 1.0 = '100 %', the "
+        "image's bottom edge on the axis; positive: up, right). Real DLPs sit at 100-120 % vertical (TI pico "
+        "designs, the XGIMI class), which, untilted, lights only the upper half of the rig's views: the rig's "
+        "projector has no tilt, so the default 0 stands for a projector aimed at the views (labelled choice, "
+        "not a measurement); shifts are rounded to whole projector pixels")
+    falloff_exponent: float = Field(0.0, ge=0.0, le=8.0, description="relative illumination cos^n(θ) of the "
+                                    "projected image (θ from the lens axis; 4: the natural cos⁴ law). thinlens "
+                                    "default 2: 0.81 at the corner of the default image, inside the 75-90 % "
+                                    "ANSI uniformity of small DLP datasheets (projection lenses beat cos⁴, 0.66 "
+                                    "there, by design); an approximation, not a measurement")
     defocus: Literal["prefiltered", "aperture"] = Field(
         "prefiltered", description="how the thin lens's defocus is rendered: 'prefiltered' (the pattern "
         "blurred by the circle of confusion at each point's distance, from a stack of disc-blurred patterns "
@@ -371,6 +383,13 @@ class ProjectorOpticsConfig(LensConfig):
     def _dist(cls, v: tuple[float, float]) -> tuple[float, float]:
         if any(abs(x) > 0.5 for x in v):
             raise ValueError(f"distortion (k1, k2) must lie within ±0.5, got {list(v)}")
+        return v
+
+    @field_validator("lens_offset")
+    @classmethod
+    def _offset(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not all(math.isfinite(x) and abs(x) <= 10.0 for x in v):
+            raise ValueError(f"lens_offset (vertical, horizontal) must lie within ±10 (fractions of half the image), got {list(v)}")
         return v
 
     @property

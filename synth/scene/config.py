@@ -66,6 +66,9 @@ class SceneRig:
         drive: under γ 2.2 a drive of mean 0.5 emits 0.36 of full white on average.
     camera_qe, projector_spds
         The ``spectra/`` tables of the cameras' QE and of the projector's primaries.
+    projector_image_centre_tan
+        (x/z, y/z) of the ray through the projected image's centre ((0, 0) on the lens axis; a
+        lens offset moves it): the ambient ratio's reference point lies on it.
     """
 
     baseline_m: float
@@ -77,6 +80,7 @@ class SceneRig:
     projector_mean_emission: tuple[float, float, float]
     camera_qe: str
     projector_spds: str
+    projector_image_centre_tan: tuple[float, float] = (0.0, 0.0)
 
     @classmethod
     def from_rig(cls, rig: Any, projector_mean_emission: tuple[float, float, float], camera_qe: str,
@@ -93,6 +97,7 @@ class SceneRig:
             projector_mean_emission=tuple(float(x) for x in projector_mean_emission),
             camera_qe=camera_qe,
             projector_spds=projector_spds,
+            projector_image_centre_tan=tuple(float(x) for x in rig.projector.image_centre_tan()),
         )
 
     @classmethod
@@ -109,15 +114,17 @@ class SceneRig:
         pattern = make_pattern(pat_cfg, rig_cfg.projector.response)
         rig = build_rig(rig_cfg, pat_cfg.width_px, pat_cfg.height_px)
         emitted = displayed_emission(pattern.rgb, rig_cfg.projector)
-        return cls.from_rig(rig, projector_mean_emission(emitted), rig_cfg.camera_qe, rig_cfg.projector.spds)
+        mean = projector_mean_emission(emitted, rig.projector.centre_relative_illumination())
+        return cls.from_rig(rig, mean, rig_cfg.camera_qe, rig_cfg.projector.spds)
 
 
-def projector_mean_emission(emitted: Any) -> tuple[float, float, float]:
+def projector_mean_emission(emitted: Any, relative_illumination: float = 1.0) -> tuple[float, float, float]:
     """The mean of the emitted image ``[H, W, 3]`` per primary, summed in float64 (the light the
-    projector pass carries, whatever its response model, precompensation and bit depth)."""
+    projector pass carries, whatever its response model, precompensation and bit depth), times
+    the lens's fall-off towards the ratio's reference point (the image centre)."""
     import numpy as np
 
-    m = np.asarray(emitted, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    m = np.asarray(emitted, dtype=np.float64).reshape(-1, 3).mean(axis=0) * float(relative_illumination)
     return (float(m[0]), float(m[1]), float(m[2]))
 
 

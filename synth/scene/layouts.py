@@ -246,8 +246,11 @@ def _place_objects(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator, 
 
 
 def reference_point(cfg: SamplerConfig, rig: SceneRig) -> np.ndarray:
-    """The ambient ratio's reference point: on the projector axis at ``ambient_reference_z_m``."""
-    return np.asarray(rig.projector_centre_m, float) + np.array([0.0, 0.0, cfg.ambient_reference_z_m])
+    """The ambient ratio's reference point: on the ray through the projected image's centre (the
+    projector axis without a lens offset) at depth ``ambient_reference_z_m``."""
+    tx, ty = rig.projector_image_centre_tan
+    z = cfg.ambient_reference_z_m
+    return np.asarray(rig.projector_centre_m, float) + np.array([tx * z, ty * z, z])
 
 
 def sample_ambient(cfg: SamplerConfig, rig: SceneRig, rng: np.random.Generator) -> AmbientSpec:
