@@ -295,6 +295,18 @@ camera:
     spatial_crosstalk: 0.0
     # Colour filter layout.
     bayer_pattern: RGGB
+    # Pitch of the colour filter array, the noise and the demosaic at rig.resolution_scale < 1
+    # (synth.camera.pitch): 'native', the real camera's (each render pixel is a bin of b x b
+    # native pixels, b = round(1/scale); the mosaic, the per-native-pixel EMVA noise and the
+    # demosaic run at the native pitch and the ISP's linear output is area-downsampled to the
+    # render grid, as a user downsamples a camera's output; raw*.png is the native mosaic) or
+    # 'binned' (one Bayer pixel per render pixel of the bin's area: a big-pixel camera, the
+    # behaviour before this option; cheaper). No effect at scale 1.
+    mosaic_pitch: native
+    # How mosaic_pitch='native' brings the render-pitch optical image to the native pitch, a key
+    # of PITCH_UPSAMPLERS (each keeps every bin's mean): 'cubic' (bicubic, made bin-consistent by
+    # back-projection), 'linear' or 'replicate' (each native pixel takes its bin's value).
+    native_upsample: cubic
     # Saturation capacity, e-.
     saturation_e: 32400.0
     # Temporal dark noise σ_d, e- rms.
@@ -402,8 +414,15 @@ camera:
     # how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT depth: each
     # pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise,
     # sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact,
-    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus
+    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus: 'depth' reads as
+    # 'none' there, 'render' is refused
     defocus: depth
+    # how defocus='depth' spreads the light, a key of DEPTH_DEFOCUS_METHODS: 'layered' (depth
+    # layers composited front to back with their blurred coverage: a blurred foreground edge lets
+    # the background show through, a sharp one hides a blurred background; the default) or
+    # 'scatter' (each pixel spread over its circle of confusion without occlusion, the method
+    # before 'layered': bands of ±30-37 % at depth edges)
+    depth_defocus: layered
     # interpolation of the rectification remap (OpenCV), as the user's stereo pipeline would run
     # it
     rectify_interpolation: linear
@@ -429,6 +448,12 @@ ppn:
   inverse_tone: linear
   # Exponent of inverse_tone='gamma'.
   gamma: 2.2
+  # What synth generate decodes: 'isp_linear', the ISP's float linear output (before its tone
+  # curve and the 8-bit quantisation); 'image_u8', the camera's 8-bit output image (im*.png) with
+  # the ISP's tone curve inverted (inverse_tone and gamma are then the ISP's), as a real capture
+  # is decoded, so that an RGB input and a PPN input carry the same developed camera output at the
+  # same bit depth.
+  source: isp_linear
 export:
   # proj{0,1}.exr / amb{0,1}.exr for re-processing (sweeps)
   write_linear_passes: true

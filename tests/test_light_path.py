@@ -53,8 +53,11 @@ def pinhole(**kw) -> CameraOpticsConfig:
 
 
 def quiet_sensor(**kw) -> SensorConfig:
-    """No random term and no dark current: the raw DN is a closed form of the light."""
-    return SensorConfig(**{"noise": False, "dark_current_e_per_s": 0.0, "auto_exposure": False, **kw})
+    """No random term and no dark current: the raw DN is a closed form of the light. The mosaic at
+    the render pitch (the references here are per render pixel; the native pitch has its own tests,
+    tests/test_sensor.py)."""
+    return SensorConfig(**{"noise": False, "dark_current_e_per_s": 0.0, "auto_exposure": False,
+                           "mosaic_pitch": "binned", **kw})
 
 
 def plain_isp(**kw) -> IspConfig:

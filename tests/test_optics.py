@@ -520,7 +520,7 @@ def test_pinhole_model_adds_nothing_to_the_camera_stages():
     rng = np.random.default_rng(5)
     proj = (rng.random((cam.height_px, cam.width_px, 3)) * 5e17).astype(np.float32)
     amb = (rng.random((cam.height_px, cam.width_px, 3)) * 5e16).astype(np.float32)
-    sensor = SensorConfig(auto_exposure=True, exposure_s=0.05)
+    sensor = SensorConfig(auto_exposure=True, exposure_s=0.05, mosaic_pitch="binned")  # the sensor at the render pitch
     setup = CameraSetup(cam, pinhole(), sensor, IspConfig(), QE)
     got = develop_camera(proj, amb, setup, PpnConfig(), "D65", temporal_noise_rng(9, 0))
     raw, _ = simulate_raw(proj, amb, sensor, temporal_noise_rng(9, 0), pixel_etendue_m2_sr(cam.pixel_pitch_um, 4.0, 0.9))

@@ -210,3 +210,97 @@ def depth_defocus_error(config: str = "render_configs/default.yaml", reference_s
         "phase_rms_rad": float(np.sqrt(np.mean(dphi[sel] ** 2))) if sel.any() else math.nan,
         "phase_rms_rad_edges": float(np.sqrt(np.mean(dphi[sel & edge] ** 2))) if (sel & edge).any() else math.nan,
     }
+
+
+def _plane_passes(scale: float, sets: list[str]) -> tuple[Any, dict[str, np.ndarray]]:
+    """The left camera's projector pass of ``scenes/plane_1m.yaml`` under ``default.yaml`` at
+    ``scale`` with a linear projector (and ``sets``)."""
+    from synth.config import load_config
+    from synth.data import data_dir
+    from synth.pipeline import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.spec import load_scene
+
+    cfg = load_config("render_configs/default.yaml", [f"rig.resolution_scale={scale!r}",
+                                                      "rig.projector.response.model=linear", *sets])
+    ctx = GenerationContext.build(cfg)
+    spec = load_scene(data_dir("scenes") / "plane_1m.yaml")
+    r = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, 1234, passes=("projector",),
+                      lenses=ctx.cfg.camera.lenses())
+    return ctx, {"proj": r.projector[0], "prim": r.projector_primaries[0] if r.projector_primaries else None,
+                 "depth": r.gt[0].depth_m, "lit": r.gt[0].lit}
+
+
+def _develop_quiet(ctx, d: dict[str, np.ndarray], repeats: int = 1, **sensor) -> tuple[Any, float]:
+    """The left camera's images of the projector pass alone (ambient off), every random sensor
+    term off; the median seconds of ``repeats`` calls after a first one (caches)."""
+    from synth.camera.pipeline import develop_camera, temporal_noise_rng
+
+    s = ctx.camera_setups()[0]
+    s = dataclasses.replace(s, sensor=s.sensor.model_copy(update={"noise": False, **sensor}))
+    zero = np.zeros_like(d["proj"])
+    times = []
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        im = develop_camera(d["proj"], zero, s, ctx.cfg.ppn, "D65", temporal_noise_rng(0, 0), d["prim"], 0.25, d["depth"])
+        times.append(time.perf_counter() - t0)
+    return im, float(np.median(times[1:])) if repeats else times[0]
+
+
+def native_pitch_phase_error(scale: float = 1.0 / 3.0, border_px: int = 8, repeats: int = 2) -> dict[str, Any]:
+    """Issue 20.1: the PPN phase error against the ideal pass (the rendered projector pass decoded
+    without a camera) on ``scenes/plane_1m.yaml``, ``default.yaml`` with a linear projector, noise
+    and ambient off, left camera: at ``scale`` with the mosaic at the native pitch (each upsampler
+    of :data:`synth.camera.pitch.PITCH_UPSAMPLERS`) and at the binned pitch, against a
+    full-resolution render developed by the native camera and then area-downsampled by 1/scale.
+    Pixels: lit, modulated, ``border_px`` away from the frame. Also the seconds of one camera's
+    development (``repeats`` after a warm-up)."""
+    from synth.bench.noise import _decode, _wrapped
+    from synth.camera.pitch import PITCH_UPSAMPLERS, native_factor, native_to_render
+
+    ctx_s, d_s = _plane_passes(scale, [])
+    ctx_1, d_1 = _plane_passes(1.0, [])
+    b = native_factor(ctx_s.rig.left.pixel_pitch_um, ctx_s.rig.left.native_pixel_pitch_um)
+    phi_s, mod_s = _decode(d_s["proj"])
+    sel = d_s["lit"] & (mod_s > 0.1 * np.percentile(mod_s, 99))
+    sel[:border_px] = sel[-border_px:] = False
+    sel[:, :border_px] = sel[:, -border_px:] = False
+
+    def err(linear: np.ndarray, ref: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(_wrapped(_decode(linear)[0] - ref)[sel] ** 2)))
+
+    full, full_s = _develop_quiet(ctx_1, d_1, repeats)
+    full_ds = native_to_render(full.linear_rgb, b)
+    out: dict[str, Any] = {"resolution": f"{ctx_s.rig.left.width_px}x{ctx_s.rig.left.height_px}", "native_factor": b,
+                           "pixels": int(sel.sum()),
+                           "full_res_downsampled_rad": err(full_ds, phi_s),
+                           "full_res_downsampled_vs_its_own_ideal_rad": err(full_ds, _decode(native_to_render(d_1["proj"], b))[0]),
+                           "full_res_camera_s": full_s}
+    im, t = _develop_quiet(ctx_s, d_s, repeats, mosaic_pitch="binned")
+    out["binned"] = {"phase_rad": err(im.linear_rgb, phi_s), "camera_s": t}
+    for name in PITCH_UPSAMPLERS:
+        im, t = _develop_quiet(ctx_s, d_s, repeats, mosaic_pitch="native", native_upsample=name)
+        out[f"native_{name}"] = {"phase_rad": err(im.linear_rgb, phi_s), "camera_s": t}
+    for v in out.values():
+        if isinstance(v, dict):
+            v["ratio_to_full_res"] = v["phase_rad"] / out["full_res_downsampled_rad"]
+    return out
+
+
+#: the measurements ``python -m synth.bench.optics NAME`` runs (each prints its JSON)
+MEASUREMENTS: dict[str, Any] = {"pitch": native_pitch_phase_error}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(prog="python -m synth.bench.optics", description="One optics measurement, as JSON.")
+    p.add_argument("name", choices=sorted(MEASUREMENTS))
+    args = p.parse_args(argv)
+    print(json.dumps(MEASUREMENTS[args.name](), indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -96,6 +96,17 @@ class SensorConfig(StrictModel):
         "(s/4 to each); energy-preserving.",
     )
     bayer_pattern: BayerPattern = Field("RGGB", description="Colour filter layout.")
+    mosaic_pitch: Literal["native", "binned"] = Field(
+        "native", description="Pitch of the colour filter array, the noise and the demosaic at rig.resolution_scale "
+        "< 1 (synth.camera.pitch): 'native', the real camera's (each render pixel is a bin of b x b native pixels, "
+        "b = round(1/scale); the mosaic, the per-native-pixel EMVA noise and the demosaic run at the native pitch "
+        "and the ISP's linear output is area-downsampled to the render grid, as a user downsamples a camera's "
+        "output; raw*.png is the native mosaic) or 'binned' (one Bayer pixel per render pixel of the bin's area: "
+        "a big-pixel camera, the behaviour before this option; cheaper). No effect at scale 1.")
+    native_upsample: RegistryName("synth.camera.pitch:PITCH_UPSAMPLERS") = Field(
+        "cubic", description="How mosaic_pitch='native' brings the render-pitch optical image to the native pitch, "
+        "a key of PITCH_UPSAMPLERS (each keeps every bin's mean): 'cubic' (bicubic, made bin-consistent by "
+        "back-projection), 'linear' or 'replicate' (each native pixel takes its bin's value).")
     # --- EMVA 1288 ---------------------------------------------------------------------------
     saturation_e: float = Field(DEFAULT_SATURATION_E, gt=0, description="Saturation capacity, e-.")
     dark_noise_e: float = Field(7.2, ge=0, description="Temporal dark noise σ_d, e- rms.")

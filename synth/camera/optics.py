@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,7 @@ import numpy.typing as npt
 from scipy import optimize, special
 
 from synth.errors import ConfigError
+from synth.registry import Registry
 from synth.rig.geometry import PinholeCamera
 from synth.rig.lens import CameraOpticsConfig, aperture_radius_m, disc_kernel
 
@@ -78,38 +80,120 @@ DEFOCUS_LAYER_STEP_PX = 0.5
 FAR_DEPTH_M = 1e3
 
 
+def signed_coc_px(depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig,
+                  focus_distance_m: float | None = None) -> np.ndarray:
+    """Per pixel, the signed circle-of-confusion diameter (render px) of a thin lens focused at
+    ``focus_distance_m`` (default the lens's): ``2 R fx (1/z - 1/S)``, positive in front of the
+    focus plane. It grows with 1/z, so it also orders the pixels by depth (nearer: larger)."""
+    z = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, FAR_DEPTH_M).astype(np.float64)
+    s = optics.focus_distance_m if focus_distance_m is None else focus_distance_m
+    r = aperture_radius_m(cam.focal_length_mm, optics.f_number)
+    return 2.0 * r * cam.fx_px * (1.0 / z - 1.0 / s)
+
+
 def coc_diameter_px(depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig) -> np.ndarray:
     """Per pixel, the circle-of-confusion diameter (render px) of a thin lens focused at
     ``focus_distance_m``: ``2 R fx |1/z - 1/S|`` (``synth.rig.lens.circle_of_confusion_px``)."""
-    z = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, FAR_DEPTH_M).astype(np.float64)
-    r = aperture_radius_m(cam.focal_length_mm, optics.f_number)
-    return 2.0 * r * cam.fx_px * np.abs(1.0 / z - 1.0 / optics.focus_distance_m)
+    return np.abs(signed_coc_px(depth_m, cam, optics))
 
 
-def defocus_by_depth(image: F32Array, depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig) -> F32Array:
-    """Thin-lens defocus of the ideal (pinhole) image from its depth: every pixel's light spread
-    over its own circle of confusion (a scatter, so light is conserved), computed in depth layers
-    ``DEFOCUS_LAYER_STEP_PX`` apart: ``Σ_l disc(d_l) ⊛ (image · w_l)`` with hat weights w_l of the
-    pixel's diameter between the two nearest layers. Exact for a fronto-parallel surface; at an
-    occlusion edge a blurred background also spreads over the foreground (the thin lens would
-    see partly around it): the error is measured against the ``render`` method in ``make bench``
-    (section ``optics``)."""
-    c = coc_diameter_px(depth_m, cam, optics)
+def _hat(x: np.ndarray, layer: int) -> np.ndarray:
+    return np.clip(1.0 - np.abs(x - layer), 0.0, None).astype(np.float32)
+
+
+def _disc_blur(a: np.ndarray, diameter_px: float) -> np.ndarray:
+    return cv2.filter2D(a, -1, disc_kernel(diameter_px), borderType=cv2.BORDER_REFLECT)
+
+
+def defocus_scatter(image: F32Array, coc_px: np.ndarray) -> F32Array:
+    """The scatter of earlier releases: every pixel's light spread over its own circle of
+    confusion, in layers of the unsigned diameter ``DEFOCUS_LAYER_STEP_PX`` apart,
+    ``Σ_l disc(d_l) ⊛ (image · w_l)`` with hat weights w_l. Conserves light and is exact for a
+    fronto-parallel surface, but ignores occlusion: at a depth edge a blurred foreground spreads
+    over the background without hiding it, and a blurred background spreads over the foreground
+    (bands of ±30-37 % on two equal-radiance planes)."""
+    c = np.abs(coc_px)
     n = int(math.ceil(float(c.max()) / DEFOCUS_LAYER_STEP_PX)) if c.size else 0
     if n == 0:
         return image
     out = np.zeros_like(image, dtype=np.float32)
     x = c / DEFOCUS_LAYER_STEP_PX
     for layer in range(n + 1):
-        w = np.clip(1.0 - np.abs(x - layer), 0.0, None).astype(np.float32)
+        w = _hat(x, layer)
         if not w.any():
             continue
         src = image * w[..., None]
-        if layer == 0:
-            out += src
-        else:
-            out += cv2.filter2D(src, -1, disc_kernel(layer * DEFOCUS_LAYER_STEP_PX), borderType=cv2.BORDER_REFLECT)
+        out += src if layer == 0 else _disc_blur(src, layer * DEFOCUS_LAYER_STEP_PX)
     return out
+
+
+#: layers of :func:`defocus_layered` hide the layers at least this many steps behind them (a
+#: continuous surface spread over two neighbouring layers does not occlude itself)
+OCCLUSION_GAP_LAYERS = 2
+
+
+def defocus_layered(image: F32Array, coc_px: np.ndarray) -> F32Array:
+    """Thin-lens defocus with occlusion: layered compositing with coverage, front to back.
+
+    The pixels are split into layers of the *signed* circle of confusion ``c`` (which orders them
+    by depth) ``DEFOCUS_LAYER_STEP_PX`` apart, with hat weights w_l. Each layer's light and its
+    coverage are blurred by the layer's disc, ``C_l = disc(|c_l|) ⊛ (image · w_l)``,
+    ``A_l = disc(|c_l|) ⊛ w_l``, and composited front to back: a layer is seen through the
+    transmittance ``T_l = Π_k (1 - A_k)`` of the layers ``OCCLUSION_GAP_LAYERS`` or more steps in
+    front of it, ``out = Σ_l T_l C_l / Σ_l T_l A_l``. The normalisation stands in for what the
+    pinhole image lacks, the background hidden behind a foreground that the lens partly sees
+    around: it is filled with the visible neighbourhood of the same layer (``C_l / A_l``). So a
+    blurred foreground edge becomes semi-transparent over the background, a sharp foreground
+    hides a blurred background, and equal radiances stay flat across any depth edge.
+
+    References
+    ----------
+    M. Kraus and M. Strengert, "Depth-of-field rendering by pyramidal image processing",
+    Computer Graphics Forum 26(3), 2007 (layers, coverage, disocclusion by normalised blur).
+    S. Lee, G. J. Kim and S. Choi, "Real-time depth-of-field rendering using point splatting on
+    per-pixel layers", Computer Graphics Forum 27(7), 2008.
+    """
+    c = np.asarray(coc_px, dtype=np.float64)
+    if not c.size or float(np.abs(c).max()) == 0.0:
+        return image
+    x = c / DEFOCUS_LAYER_STEP_PX
+    lo, hi = int(math.floor(float(x.min()))), int(math.ceil(float(x.max())))
+    h, w = c.shape
+    out = np.zeros(image.shape, np.float32)
+    weight = np.zeros((h, w), np.float32)
+    trans = np.ones((h, w), np.float32)
+    pending: list[tuple[int, np.ndarray]] = []  # coverages not yet applied to ``trans``
+    for layer in range(hi, lo - 1, -1):  # nearest first
+        while pending and pending[0][0] >= layer + OCCLUSION_GAP_LAYERS:
+            trans *= 1.0 - np.minimum(pending.pop(0)[1], 1.0)
+        m = _hat(x, layer)
+        if not m.any():
+            continue
+        d = abs(layer) * DEFOCUS_LAYER_STEP_PX
+        src = image * m[..., None]
+        if d > 0:
+            src, m = _disc_blur(src, d), _disc_blur(m, d)
+        out += trans[..., None] * src
+        weight += trans * m
+        pending.append((layer, m))
+    np.maximum(weight, 1e-6, out=weight)
+    out /= weight[..., None]
+    return out
+
+
+#: ``fn(image [H, W, C] float32, signed circle of confusion [H, W] px) -> defocused image``
+DEPTH_DEFOCUS_METHODS: Registry[Callable[[F32Array, np.ndarray], F32Array]] = Registry("depth defocus method")
+DEPTH_DEFOCUS_METHODS.add("layered", defocus_layered)
+DEPTH_DEFOCUS_METHODS.add("scatter", defocus_scatter)
+
+
+def defocus_by_depth(image: F32Array, depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig) -> F32Array:
+    """Thin-lens defocus of the ideal (pinhole) image from its depth, by
+    ``optics.depth_defocus`` (:data:`DEPTH_DEFOCUS_METHODS`): ``layered`` (occlusion-aware, the
+    default, :func:`defocus_layered`) or ``scatter`` (:func:`defocus_scatter`). The error against
+    the ``render`` method is measured by ``python -m synth.bench.optics defocus``."""
+    fn = DEPTH_DEFOCUS_METHODS.get_method(optics.depth_defocus, key="camera.optics.depth_defocus")
+    return fn(image, signed_coc_px(depth_m, cam, optics))
 
 
 # --------------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ import numpy as np
 from synth.camera.isp import Illuminant, process_raw
 from synth.camera.config import IspConfig
 from synth.camera.optics import optical_image, optics_plan, rectify
+from synth.camera.pitch import native_factor, native_to_render, render_to_native
 from synth.camera.ppn import PpnResult, ppn, ppn_to_u8
 from synth.camera.config import PpnConfig
 from synth.camera.sensor import pixel_etendue_m2_sr, simulate_raw
@@ -63,6 +64,14 @@ class CameraSetup:
         return lambda exposure_s: gain * sequence_gains(seq, exposure_s, start_phase)
 
     @property
+    def native_factor(self) -> int:
+        """Native pixels per render pixel along each axis where the mosaic runs at the native
+        pitch (``sensor.mosaic_pitch: native``, :mod:`synth.camera.pitch`); 1 otherwise."""
+        if self.sensor.mosaic_pitch != "native":
+            return 1
+        return native_factor(self.camera.pixel_pitch_um, self.camera.native_pixel_pitch_um)
+
+    @property
     def etendue_m2_sr(self) -> float:
         """Of one render pixel: its area (a bin of native pixels, see
         :func:`synth.rig.geometry.build_rig`), the working f-number (the thin lens focused at
@@ -106,6 +115,17 @@ def sequence_start_phase(sample_seed: int, seq: ProjectorSequenceConfig | None) 
     return float(np.random.default_rng(np.random.SeedSequence([int(sample_seed), 11])).random())
 
 
+def _at_native_pitch(rate: np.ndarray, lens: Callable[[np.ndarray], np.ndarray] | None, factor: int,
+                     method: str) -> np.ndarray:
+    """The optical image formed at the render pitch, then brought to the native pitch."""
+    return render_to_native(rate if lens is None else lens(rate), factor, method)
+
+
+def _to_render_pitch(rgb: np.ndarray, factor: int, then: Callable[[np.ndarray], np.ndarray] | None) -> np.ndarray:
+    out = native_to_render(rgb, factor)
+    return out if then is None else then(out)
+
+
 def develop_camera(
     proj: np.ndarray,
     amb: np.ndarray,
@@ -129,12 +149,20 @@ def develop_camera(
     plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
     lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
     gains = setup.primary_gains(start_phase)
-    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr, lens, primaries, gains,
+    b = setup.native_factor
+    if b > 1:  # the native-pitch sensor: the optical image split into b x b native pixels per bin
+        lens = functools.partial(_at_native_pitch, lens=lens, factor=b, method=setup.sensor.native_upsample)
+    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr / b**2, lens, primaries, gains,
                                setup.exposure_quantum_s)
+    s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch if b > 1 else "native", "native_factor": b,
+                        "pixel_pitch_um": setup.camera.pixel_pitch_um / b, "raw_shape": list(raw.shape),
+                        "native_upsample": setup.sensor.native_upsample if b > 1 else None}
     if gains is not None:
         s_info["projector_sequence"] = {"start_phase": start_phase, "model": setup.sequence.model if setup.sequence else None,
                                         "device_gain": list(setup.projector_gain)}
     resample = None if plan.rect_maps is None else functools.partial(rectify, plan=plan)
+    if b > 1:  # the user's area-downsampling of the native camera's output, then the rectification
+        resample = functools.partial(_to_render_pitch, factor=b, then=resample)
     rgb_u8, linear, i_info = process_raw(raw, setup.sensor, setup.isp, illuminant, resample)
     if ppn_cfg.source == "image_u8":  # decode what the camera delivers, as a real capture
         p = ppn(rgb_u8, ppn_cfg.model_copy(update={"inverse_tone": setup.isp.tone, "gamma": setup.isp.gamma}))

@@ -50,6 +50,15 @@ def expected_files(export: dict[str, Any]) -> list[str]:
     return names
 
 
+def _native_factor(meta: dict[str, Any], camera: int) -> int:
+    """Native pixels per image pixel of camera ``camera``'s raw mosaic (meta.json's
+    ``cameras[i].sensor.mosaic.native_factor``; 1 in datasets from before it was recorded)."""
+    try:
+        return int(meta["cameras"][camera]["sensor"]["mosaic"]["native_factor"])
+    except (KeyError, TypeError, IndexError, ValueError):
+        return 1
+
+
 def check_sample(folder: Path, export: dict[str, Any], skip: frozenset[str] = frozenset()) -> list[str]:
     """Problems of one complete sample folder (empty when it is sound); the files named in
     ``skip`` are not looked at (a sweep writes the images anew, so it checks only the rest)."""
@@ -94,6 +103,8 @@ def check_sample(folder: Path, export: dict[str, Any], skip: frozenset[str] = fr
             if im is None:
                 continue
             want = (h, w, 3) if name.startswith(("im", "ppn")) else (h, w)
+            if name.startswith("raw"):  # the sensor's mosaic: at the native pitch, b x b pixels per image pixel
+                want = (h * _native_factor(meta, int(name[3])), w * _native_factor(meta, int(name[3])))
             dtype = np.uint16 if name.startswith("raw") else np.uint8
             if im.shape != want or im.dtype != dtype:
                 problems.append(f"{name}: {im.dtype}{list(im.shape)}, expected {np.dtype(dtype)}{list(want)}")

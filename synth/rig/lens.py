@@ -46,7 +46,7 @@ import numpy as np
 
 from pydantic import Field, field_validator, model_validator
 
-from synth.config_base import StrictModel, render_if
+from synth.config_base import RegistryName, StrictModel, render_if
 from synth.errors import ConfigError
 from synth.registry import Registry
 
@@ -123,7 +123,12 @@ class LensConfig(StrictModel):
             model = cls.LENS_MODELS.get_method(name, key="model")
         except ConfigError as exc:
             raise ValueError(str(exc).removeprefix("model: ")) from None
-        return {**model.defaults, **data}
+        return cls._for_model({**model.defaults, **data}, model)
+
+    @classmethod
+    def _for_model(cls, data: dict[str, Any], model: LensModel) -> dict[str, Any]:
+        """The keys after the model's defaults are filled in, adapted to the model (the identity)."""
+        return data
 
     @field_validator("model", check_fields=False)
     @classmethod
@@ -241,7 +246,14 @@ class CameraOpticsConfig(LensConfig):
         "none", description="how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT "
         "depth: each pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise, "
         "sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact, noisy, needs "
-        "synth generate) or 'none'. The pinhole model has no defocus")
+        "synth generate) or 'none'. The pinhole model has no defocus: 'depth' reads as 'none' there, 'render' is "
+        "refused")
+    depth_defocus: RegistryName("synth.camera.optics:DEPTH_DEFOCUS_METHODS") = Field(
+        "layered", description="how defocus='depth' spreads the light, a key of DEPTH_DEFOCUS_METHODS: 'layered' "
+        "(depth layers composited front to back with their blurred coverage: a blurred foreground edge lets the "
+        "background show through, a sharp one hides a blurred background; the default) or 'scatter' (each "
+        "pixel spread over its circle of confusion without occlusion, the method before 'layered': bands of "
+        "±30-37 % at depth edges)")
     rectify_interpolation: Literal["nearest", "linear", "cubic", "lanczos4"] = Field(
         "linear", description="interpolation of the rectification remap (OpenCV), as the user's stereo "
         "pipeline would run it")
@@ -254,6 +266,14 @@ class CameraOpticsConfig(LensConfig):
             raise ValueError(f"distortion (k1, k2, p1, p2) must satisfy |k1|, |k2| <= 1 and |p1|, |p2| <= 0.05, "
                              f"got {list(v)}")
         return v
+
+    @classmethod
+    def _for_model(cls, data: dict[str, Any], model: LensModel) -> dict[str, Any]:
+        # a pinhole has no depth of field: the defocus from the depth is none (so that
+        # `--set camera.optics.model=pinhole` works over a config that spells out a thin lens's keys)
+        if not model.thin_lens and data.get("defocus") == "depth":
+            return {**data, "defocus": "none"}
+        return data
 
     @model_validator(mode="after")
     def _defocus_needs_a_thin_lens(self) -> "CameraOpticsConfig":
