@@ -17,6 +17,7 @@ import numpy as np
 from synth.camera.isp import Illuminant, process_raw
 from synth.camera.config import IspConfig
 from synth.camera.optics import optical_image, optics_plan, rectify
+from synth.camera.pitch import native_factor, native_to_render, render_to_native
 from synth.camera.ppn import PpnResult, ppn, ppn_to_u8
 from synth.camera.config import PpnConfig
 from synth.camera.sensor import pixel_etendue_m2_sr, simulate_raw
@@ -63,6 +64,14 @@ class CameraSetup:
         return lambda exposure_s: gain * sequence_gains(seq, exposure_s, start_phase)
 
     @property
+    def native_factor(self) -> int:
+        """Native pixels per render pixel along each axis where the mosaic runs at the native
+        pitch (``sensor.mosaic_pitch: native``, :mod:`synth.camera.pitch`); 1 otherwise."""
+        if self.sensor.mosaic_pitch != "native":
+            return 1
+        return native_factor(self.camera.pixel_pitch_um, self.camera.native_pixel_pitch_um)
+
+    @property
     def etendue_m2_sr(self) -> float:
         """Of one render pixel: its area (a bin of native pixels, see
         :func:`synth.rig.geometry.build_rig`), the working f-number (the thin lens focused at
@@ -106,6 +115,32 @@ def sequence_start_phase(sample_seed: int, seq: ProjectorSequenceConfig | None) 
     return float(np.random.default_rng(np.random.SeedSequence([int(sample_seed), 11])).random())
 
 
+def _at_native_pitch(rate: np.ndarray, lens: Callable[[np.ndarray], np.ndarray] | None, factor: int,
+                     method: str) -> np.ndarray:
+    """The optical image formed at the render pitch, then brought to the native pitch."""
+    return render_to_native(rate if lens is None else lens(rate), factor, method)
+
+
+def _to_render_pitch(rgb: np.ndarray, factor: int, then: Callable[[np.ndarray], np.ndarray] | None) -> np.ndarray:
+    out = native_to_render(rgb, factor)
+    return out if then is None else then(out)
+
+
+def sensor_lens(setup: CameraSetup, depth_m: np.ndarray | None) -> tuple[Any, Callable[[np.ndarray], np.ndarray] | None, int]:
+    """(the optics plan, the lens from the render's electron rate to the sensor's pixels, the
+    native factor b): the optical image at the render pitch, then, at ``b > 1`` (the
+    native-pitch mosaic), split into b x b native pixels per render pixel, with the native
+    pixel's etendue (1/b² of the bin's). What the exposure is metered on and what the sensor
+    integrates are the same image (a render-pitch metering mask is resampled to it by
+    :func:`synth.camera.sensor.metering_region`)."""
+    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
+    lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
+    b = setup.native_factor
+    if b > 1:  # the native-pitch sensor: the optical image split into b x b native pixels per bin
+        lens = functools.partial(_at_native_pitch, lens=lens, factor=b, method=setup.sensor.native_upsample)
+    return plan, lens, b
+
+
 def develop_camera(
     proj: np.ndarray,
     amb: np.ndarray,
@@ -131,16 +166,20 @@ def develop_camera(
     the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes; with
     ``ppn.source: image_u8`` on the 8-bit output image, its tone curve inverted.
     """
-    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
-    lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
+    plan, lens, b = sensor_lens(setup, depth_m)
     gains = setup.primary_gains(start_phase)
-    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr, lens, primaries, gains,
+    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr / b**2, lens, primaries, gains,
                                setup.exposure_quantum_s, meter_mask, led_scale)
     s_info["colour_cycle"] = colour_cycle_record(setup, s_info["exposure_s_used"])
+    s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch if b > 1 else "native", "native_factor": b,
+                        "pixel_pitch_um": setup.camera.pixel_pitch_um / b, "raw_shape": list(raw.shape),
+                        "native_upsample": setup.sensor.native_upsample if b > 1 else None}
     if gains is not None:
         s_info["projector_sequence"] = {"start_phase": start_phase, "model": setup.sequence.model if setup.sequence else None,
                                         "device_gain": list(setup.projector_gain)}
     resample = None if plan.rect_maps is None else functools.partial(rectify, plan=plan)
+    if b > 1:  # the user's area-downsampling of the native camera's output, then the rectification
+        resample = functools.partial(_to_render_pitch, factor=b, then=resample)
     rgb_u8, linear, i_info = process_raw(raw, setup.sensor, setup.isp, illuminant, resample)
     if ppn_cfg.source == "image_u8":  # decode what the camera delivers, as a real capture
         p = ppn(rgb_u8, ppn_cfg.model_copy(update={"inverse_tone": setup.isp.tone, "gamma": setup.isp.gamma}))
@@ -184,14 +223,14 @@ def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetu
     q = setup.exposure_quantum_s
     if q is None or proj is None:
         return 1.0
-    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
+    _, lens, b = sensor_lens(setup, depth_m)
     per_second = setup.sensor.model_copy(update={"exposure_s": 1.0})
 
     def image(p: np.ndarray | None, a: np.ndarray | None) -> np.ndarray | None:
         if p is None and a is None:
             return None
-        r = passes_to_electrons(p, a, per_second, setup.etendue_m2_sr)
-        return optical_image(r, plan, depth_m) if plan.forms_image else r
+        r = passes_to_electrons(p, a, per_second, setup.etendue_m2_sr / b**2)
+        return r if lens is None else lens(r)
 
     return led_scale_for_quantum(image(proj, None), image(None, amb), setup.sensor, q, meter_mask)
 
