@@ -601,6 +601,67 @@ def test_a_lens_offset_that_lights_nothing_is_refused():
     GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", "rig.projector.optics.lens_offset=[1.2, 0]"]))
 
 
+@pytest.mark.render
+def test_aperture_sampled_projector_casts_the_closed_form_penumbra(spectral_inputs):
+    """``defocus: aperture`` traces each shadow ray from a random point of the lens disc, so an
+    occluder's shadow edge has a penumbra: a wall point at z_r sees the part of the disc
+    (diameter D) whose rays pass the board edge at z_o, a circular segment; the full width is
+    D (z_r - z_o) / z_o (18.4 projector px here), its 10-90 % width 0.687 of that, blurred by the
+    camera pixel. The rendered profile across the edge (rows averaged) follows it."""
+    from synth.config import load_config
+    from synth.pipeline import GenerationContext
+    from synth.render.passes import render_sample
+    from synth.scene.analytic import plane_scene, translation_matrix
+    from synth.scene.spec import MaterialSpec, ShapeSpec, SpectrumSpec
+
+    z_o, z_r, x_e = 0.75, 1.2, 0.093  # the board fills x > x_e at z_o; its shadow edge on the wall at x = 0.099
+    cfg = load_config(None, ["rig.resolution_scale=0.2", "camera.optics.model=pinhole",
+                             f"rig.projector.optics={{model: thinlens, f_number: 1.0, focal_length_mm: 24.0, "
+                             f"focus_distance_m: {z_r}, lateral_ca_ppm: [0, 0, 0], distortion: [0, 0], falloff_exponent: 0, "
+                             "defocus: aperture}", "rig.projector.response.model=linear", "rig.projector.bit_depth=null",
+                             "render.projector_spp=64", "render.projector_max_depth=2"])
+    ctx = GenerationContext.build(cfg)
+    base = plane_scene(z_r, ambient_radiance_w_m2_sr_nm=0.0)
+    board = ShapeSpec(name="board", kind="rectangle", params={"width_m": 1.0, "height_m": 2.0},
+                      to_world=translation_matrix(x_e + 0.5, 0.0, z_o), role="object",
+                      material=MaterialSpec(kind="diffuse", reflectance=SpectrumSpec.flat(0.8), label="flat:0.8"))
+    spec = base.model_copy(update={"shapes": [*base.shapes, board]})
+    r = render_sample(spec, ctx.rig, np.ones_like(ctx.projector_image), ctx.spectra, cfg.render, 1, passes=("projector",))
+    g, img = r.gt[0], r.projector[0].astype(np.float64).sum(-1)
+    cam, p = ctx.rig.left, ctx.rig.projector
+    pos = g.position_m.astype(np.float64)
+    wall = g.hit & (np.abs(g.depth_m - z_r) < 1e-3) & (pos[..., 0] > 0.0)
+    level = np.median(img[wall & g.lit & (pos[..., 0] < 0.06)])
+    rows = slice(cam.height_px // 2 - 15, cam.height_px // 2 + 15)
+    cols = [c for c in range(cam.width_px) if wall[rows, c].sum() >= 20]
+    xs = np.array([np.median(pos[rows, c, 0][wall[rows, c]]) for c in cols])
+    vals = np.array([img[rows, c][wall[rows, c]].mean() / level for c in cols])
+    radius, k, xp = p.optics.aperture_radius_m, 1.0 - z_o / z_r, p.centre_m[0]
+
+    def visible(x):  # the part of the lens disc whose ray to the wall point x passes the board edge
+        s = np.clip((x_e - xp - (x - xp) * z_o / z_r) / k / radius, -1.0, 1.0)
+        return (np.arccos(-s) + s * np.sqrt(1.0 - s * s)) / np.pi
+
+    dx = z_r / cam.fx_px  # the camera pixel's footprint on the wall
+    pred = np.array([visible(x + dx * ((np.arange(64) + 0.5) / 64 - 0.5)).mean() for x in xs])
+
+    def width_10_90(x, v):
+        def cross(level):
+            i = int(np.nonzero((v[:-1] >= level) & (v[1:] < level))[0][0])
+            return x[i] + (v[i] - level) / (v[i] - v[i + 1]) * (x[i + 1] - x[i])
+        return cross(0.1) - cross(0.9)
+
+    to_px = p.fx_px / z_r
+    full = 2 * radius * (z_r - z_o) / z_o * to_px
+    w_meas, w_pred = width_10_90(xs, vals) * to_px, width_10_90(xs, pred) * to_px
+    band = (pred > 1e-3) & (pred < 1 - 1e-3)
+    rms = float(np.sqrt(np.mean((vals - pred)[band] ** 2)))
+    print(f"penumbra: full width D(zr-zo)/zo = {full:.2f} projector px; 10-90 % width measured {w_meas:.2f}, "
+          f"predicted {w_pred:.2f} (the disc alone {0.687 * full:.2f}); profile RMS {rms:.4f} over {int(band.sum())} columns")
+    assert full == pytest.approx(18.43, abs=0.01) and band.sum() >= 4
+    assert w_meas == pytest.approx(w_pred, rel=0.08) and rms < 0.03
+
+
 def test_projector_lens_defaults_and_circle_of_confusion():
     o = ProjectorOpticsConfig()
     assert o.thin_lens and o.focus_distance_m == 0.75 and o.warps_slide
