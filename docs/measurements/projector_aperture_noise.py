@@ -1,8 +1,15 @@
-"""Issue 21.5, the README figures: Monte Carlo cost of sampling the projector aperture: the default pattern on a plane at 0.6 m
-(default thin lens, f/1.8 focused at 0.75 m: CoC 3.5 projector px), aperture vs prefiltered."""
-Run: ``PYTHONPATH=. python docs/measurements/projector_aperture_noise.py`` (about a minute on 2 cores).
-import sys, time
+"""Issue 21.5, the README figures: the Monte Carlo cost of sampling the projector aperture.
+
+The default pattern on a plane at 0.6 m (default thin lens, f/1.8 focused at 0.75 m: CoC 3.5
+projector px), ``defocus: aperture`` at 4, 16 and 64 spp (two seeds each: the noise) against
+``prefiltered``. Run: ``PYTHONPATH=. python docs/measurements/projector_aperture_noise.py``.
+"""
+
+import time
+
+import cv2
 import numpy as np
+
 from synth.config import load_config
 from synth.pipeline import GenerationContext
 from synth.render.passes import render_sample
@@ -24,7 +31,6 @@ for mode in ("prefiltered", "aperture"):
                                ctx.spectra, cfg.render, 2, passes=("projector",))
             out[mode, spp, 2] = r2.projector[0].astype(np.float64)
 ref, t_ref, lit = out["prefiltered", 4]
-import cv2
 lit = cv2.erode(lit.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
 print(f"prefiltered 4 spp: {t_ref:.1f} s")
 for spp in (4, 16, 64):
