@@ -203,7 +203,9 @@ def test_one_projector_lights_both_cameras_with_the_lower_led_current():
     from synth.rig.lens import CameraOpticsConfig
 
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05"]))
-    setups = tuple(dataclasses.replace(s, optics=CameraOpticsConfig(model="pinhole"), sensor=quiet(exposure_s=0.05),
+    # the big-pixel sensor (one Bayer pixel per render pixel): the light per pixel as drawn below
+    setups = tuple(dataclasses.replace(s, optics=CameraOpticsConfig(model="pinhole"),
+                                       sensor=quiet(exposure_s=0.05, mosaic_pitch="binned"),
                                        isp=IspConfig(white_balance="none", ccm="identity"))
                    for s in ctx.camera_setups())
     cam = setups[0].camera
@@ -263,3 +265,31 @@ def test_usability_statistics_name_dark_saturated_and_short_samples(tmp_path):
     text = format_usability(st)
     assert "BELOW ONE CYCLE" in text and "median_lit_level" in text
     assert usability_statistics(tmp_path, dark_level=0.01, max_saturated=0.1)["warnings"][0].startswith("2 image(s) exposed")
+
+
+def test_the_pair_chooses_the_led_current_the_native_pitch_sensor_would_choose():
+    """At the native-pitch mosaic (a render pixel is b x b native pixels, each with 1/b² of the
+    bin's etendue) the LED current develop_pair chooses for a camera (camera_led_scale) is the
+    one that camera's sensor stage chooses alone, on the same native-pitch image: the bin's
+    etendue would meter b² times the light and dim the LEDs for nothing."""
+    import dataclasses
+
+    from synth.camera.config import IspConfig, PpnConfig
+    from synth.camera.pipeline import camera_led_scale, develop_camera
+    from synth.config import load_config
+    from synth.pipeline import GenerationContext
+    from synth.rig.lens import CameraOpticsConfig
+
+    ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.1"]))
+    setup = dataclasses.replace(ctx.camera_setups()[0], optics=CameraOpticsConfig(model="pinhole"),
+                                sensor=quiet(exposure_s=0.05), isp=IspConfig(white_balance="none", ccm="identity"))
+    b = setup.native_factor
+    assert b == 10
+    cam = setup.camera
+    rng = np.random.default_rng(4)
+    prims = (rng.uniform(0.5, 1.0, (3, cam.height_px, cam.width_px, 3)) * b**2 * 1e16 / 3).astype(np.float32)
+    amb = np.zeros_like(prims[0])
+    led = camera_led_scale(prims.sum(0), amb, setup)
+    alone = develop_camera(prims.sum(0), amb, setup, PpnConfig(), "D65", np.random.default_rng(0), prims)
+    assert 0.0 < led < 1.0
+    assert alone.info["sensor"]["projector_led_scale"] == pytest.approx(led, rel=1e-9)
