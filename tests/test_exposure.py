@@ -130,13 +130,8 @@ def test_led_scale_closed_form_with_ambient():
     cfg = quiet(auto_exposure_target=0.45)
     s = led_scale_for_quantum(_image(np.full(12000, p)), _image(np.full(12000, a)), cfg, q)
     assert s == pytest.approx((0.45 * FS_E / q - a) / p, rel=1e-5)
-    # 2.4 quanta of light: rounded up to 3, dimmed to s = (target·FS/(3q) − a) / p
-    p2 = 0.45 * FS_E / (2.4 * q) - a
-    s2 = led_scale_for_quantum(_image(np.full(12000, p2)), _image(np.full(12000, a)), cfg, q)
-    assert s2 == pytest.approx((0.45 * FS_E / (3 * q) - a) / p2, rel=1e-5)
-    # too dark for the cap (50 ms = 12 quanta): full light, no dimming; ambient alone too bright: the floor
-    assert led_scale_for_quantum(_image(np.full(12000, 1e5)), _image(np.full(12000, 1e3)),
-                                 cfg.model_copy(update={"exposure_s": 0.05}), q) == 1.0
+    # bright enough already: no dimming; ambient alone too bright: the floor
+    assert led_scale_for_quantum(_image(np.full(12000, 1e5)), _image(np.full(12000, 1e3)), cfg, q) == 1.0
     floor = led_scale_for_quantum(_image(np.full(12000, p)), _image(np.full(12000, 1e8)), cfg.model_copy(
         update={"auto_exposure_led_min": 0.05}), q)
     assert floor == 0.05

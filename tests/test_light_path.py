@@ -297,8 +297,8 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
 
 
 @pytest.mark.parametrize("sync, metered_quanta, expected_quanta, expected_led", [
-    ("projector_cycle", 2.6, 3, 2.6 / 3),  # rounded up to whole colour cycles, the LEDs dimmed to match
-    ("projector_frame", 1.7, 2, 0.85),  # whole frames
+    ("projector_cycle", 2.6, 2, 1.0),  # rounded down to whole colour cycles: every primary in full
+    ("projector_frame", 1.7, 1, 1.0),  # whole frames
     ("projector_cycle", 0.9, 1, 0.9),  # under one cycle: one cycle, the LEDs dimmed to 0.9
     ("projector_cycle", 0.5, 1, 0.5),  # ... and to 0.5: never shorter than one cycle
     ("free", 2.6, None, 1.0),
@@ -306,9 +306,9 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
 ])
 def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta, expected_led):
     """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (here the 99th
-    percentile of the average light at 0.8 of the well) becomes n >= 1 quanta, n = ceil(t_m / q),
-    q a colour cycle or a frame of the projector, and the projector's LEDs are dimmed to
-    s = t_m / (n q) (the percentile of s·P is linear in s, no ambient), so n quanta meter exactly;
+    percentile of the average light at 0.8 of the well) becomes n >= 1 quanta, n = floor(t_m / q),
+    q a colour cycle or a frame of the projector; where t_m < q the projector's LEDs are dimmed to
+    s = t_m / q (the percentile of s·P is linear in s, no ambient), so one quantum meters exactly;
     the raw DN then carries each primary's share at that exposure (1 for whole cycles) times s.
     A free-running exposure under one cycle stays, flagged ``below_one_cycle``."""
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05",

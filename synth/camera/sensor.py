@@ -589,12 +589,10 @@ def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None 
 def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | None, cfg: SensorConfig,
                           quantum_s: float, meter_mask: np.ndarray | None = None) -> float:
     """The LED current ``s`` (relative light of the projector, in [``auto_exposure_led_min``, 1])
-    at which the metered exposure of ``s·P + A`` is a whole number ``n`` of anti-flicker quanta:
-    ``n`` is the metered exposure at full light rounded *up* to whole quanta (at least one, at most
-    the cap), and ``s`` the largest current whose metered exposure is at least ``n`` quanta
-    (bisection; the rule is monotone in the light), so the frame reaches the metered level instead
-    of losing up to half of it to rounding down; 1 where the full light meters ``n`` quanta
-    already (the cap); the minimum current where the ambient alone is too bright. ``proj_rate``, ``amb_rate``: mean electron
+    at which the metered exposure of ``s·P + A`` is one anti-flicker quantum: 1 where the full
+    light already meters at least ``quantum_s``, else the largest ``s`` whose metered exposure is
+    at least one quantum (bisection; the rule is monotone in the light), or the minimum current
+    (the ambient alone is too bright for one quantum). ``proj_rate``, ``amb_rate``: mean electron
     rates [H, W, 3] behind the lens (either may be None). A DLP's LED current scales the emitted
     light of every primary alike, whatever the drive, so the pattern and its phase are unchanged."""
     ref = proj_rate if proj_rate is not None else amb_rate
@@ -609,21 +607,15 @@ def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | N
     def t_of(s: float) -> float:
         return rule(s * p + a, channel, cfg)
 
-    t1 = t_of(1.0)
-    if proj_rate is None or not math.isfinite(t1):
-        return 1.0
-    n_cap = max(1, math.floor(cfg.exposure_s / quantum_s + 1e-9))
-    n = min(max(1, math.ceil(t1 / quantum_s - 1e-9)), n_cap)
-    target = n * quantum_s
-    if t1 >= target * (1 - 1e-9):
+    if t_of(1.0) >= quantum_s or proj_rate is None:
         return 1.0
     lo = cfg.auto_exposure_led_min
-    if t_of(lo) < target:
+    if t_of(lo) < quantum_s:
         return float(lo)
-    hi = 1.0  # t_of(lo) >= n q > t_of(hi)
+    hi = 1.0  # t_of(lo) >= q > t_of(hi)
     for _ in range(40):
         mid = math.sqrt(lo * hi)
-        if t_of(mid) >= target:
+        if t_of(mid) >= quantum_s:
             lo = mid
         else:
             hi = mid
