@@ -32,6 +32,10 @@ rig:
     power_w: [0.35, 0.45, 0.3]
     # spectra/ table with columns spd_r, spd_g, spd_b
     spds: projector_led_approx
+    # bits per primary of the displayed drive: the pattern (after pattern.precompensate) is shown
+    # at the levels round(p (2^b - 1)) / (2^b - 1), as a projector shows its 8-bit input (HDMI: 8
+    # bits per channel); null: a continuous drive (round two)
+    bit_depth: 8
     # drive -> light of each primary: model linear|gamma|lut, contrast_ratio (black level),
     # per-primary gain (synth.rig.projector)
     response:
@@ -48,11 +52,15 @@ rig:
       contrast_ratio: 1000.0
       # per-primary gain of the light (applied after rendering: sweepable)
       gain: [1.0, 1.0, 1.0]
-    # the DLP colour sequence: model continuous|dlp, frame_rate_hz, cycles_per_frame, segments,
-    # start_phase (synth.rig.projector)
+    # the DLP colour sequence: model continuous|dlp|dlp_bitplane, frame_rate_hz, cycles_per_frame,
+    # segments, start_phase, bitplanes, bitplane_order (synth.rig.projector; after the render
+    # except dlp_bitplane, which is rendered per sample)
     sequence:
-      # a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always on, no time multiplexing)
-      # or 'dlp' (colour segments in turn)
+      # a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always on, no time
+      # multiplexing), 'dlp' (colour segments in turn: a gain per primary, after the render) or
+      # 'dlp_bitplane' (each segment shows its primary's level as binary-weighted bit-planes: an
+      # exposure that cuts a segment sees a level-dependent error; rendered per sample, needs a
+      # fixed exposure)
       model: dlp
       # input frame rate
       frame_rate_hz: 60.0
@@ -63,6 +71,12 @@ rig:
       segments: [[R, 0.32], [G, 0.4], [B, 0.28]]
       # exposure start as a fraction of the frame; None: random per sample, from the sample seed
       start_phase: null
+      # model 'dlp_bitplane': binary-weighted bit-planes per primary (the DMD's pulse-width
+      # modulation depth of the emitted light)
+      bitplanes: 8
+      # model 'dlp_bitplane': order of the bit-planes within each colour segment (msb_first: the
+      # longest plane, weight 2^(b-1)/(2^b-1) of the segment, first)
+      bitplane_order: msb_first
     # the projector lens: model pinhole|thinlens, f_number, focal_length_mm, focus_distance_m,
     # lateral_ca_ppm, distortion (synth.rig.projector)
     optics:
@@ -79,6 +93,19 @@ rig:
       # radial distortion (k1, k2) of the projected image on normalised coordinates (positive:
       # pincushion)
       distortion: [0.02, 0.0]
+      # (vertical, horizontal) shift of the projected image's centre from the lens axis, as a
+      # fraction of half the image's height / width (the projector industry's offset: 1.0 = '100
+      # %', the image's bottom edge on the axis; positive: up, right). Real DLPs sit at 100-120 %
+      # vertical (TI pico designs, the XGIMI class), which, untilted, lights only the upper half
+      # of the rig's views: the rig's projector has no tilt, so the default 0 stands for a
+      # projector aimed at the views (labelled choice, not a measurement); shifts are rounded to
+      # whole projector pixels
+      lens_offset: [0.0, 0.0]
+      # relative illumination cos^n(θ) of the projected image (θ from the lens axis; 4: the
+      # natural cos⁴ law). thinlens default 2: 0.81 at the corner of the default image, inside the
+      # 75-90 % ANSI uniformity of small DLP datasheets (projection lenses beat cos⁴, 0.66 there,
+      # by design); an approximation, not a measurement
+      falloff_exponent: 2.0
       # how the thin lens's defocus is rendered: 'prefiltered' (the pattern blurred by the circle
       # of confusion at each point's distance, from a stack of disc-blurred patterns blended
       # between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random
@@ -320,6 +347,18 @@ camera:
     spatial_crosstalk: 0.0
     # Colour filter layout.
     bayer_pattern: RGGB
+    # Pitch of the colour filter array, the noise and the demosaic at rig.resolution_scale < 1
+    # (synth.camera.pitch): 'native', the real camera's (each render pixel is a bin of b x b
+    # native pixels, b = round(1/scale); the mosaic, the per-native-pixel EMVA noise and the
+    # demosaic run at the native pitch and the ISP's linear output is area-downsampled to the
+    # render grid, as a user downsamples a camera's output; raw*.png is the native mosaic) or
+    # 'binned' (one Bayer pixel per render pixel of the bin's area: a big-pixel camera, the
+    # behaviour before this option; cheaper). No effect at scale 1.
+    mosaic_pitch: native
+    # How mosaic_pitch='native' brings the render-pitch optical image to the native pitch, a key
+    # of PITCH_UPSAMPLERS (each keeps every bin's mean): 'cubic' (bicubic, made bin-consistent by
+    # back-projection), 'linear' or 'replicate' (each native pixel takes its bin's value).
+    native_upsample: cubic
     # Saturation capacity, e-.
     saturation_e: 32400.0
     # Temporal dark noise σ_d, e- rms.
@@ -427,8 +466,15 @@ camera:
     # how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT depth: each
     # pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise,
     # sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact,
-    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus
+    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus: 'depth' reads as
+    # 'none' there, 'render' is refused
     defocus: depth
+    # how defocus='depth' spreads the light, a key of DEPTH_DEFOCUS_METHODS: 'layered' (depth
+    # layers composited front to back with their blurred coverage: a blurred foreground edge lets
+    # the background show through, a sharp one hides a blurred background; the default) or
+    # 'scatter' (each pixel spread over its circle of confusion without occlusion, the method
+    # before 'layered': bands of ±30-37 % at depth edges)
+    depth_defocus: layered
     # interpolation of the rectification remap (OpenCV), as the user's stereo pipeline would run
     # it
     rectify_interpolation: linear

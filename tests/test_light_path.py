@@ -53,8 +53,11 @@ def pinhole(**kw) -> CameraOpticsConfig:
 
 
 def quiet_sensor(**kw) -> SensorConfig:
-    """No random term and no dark current: the raw DN is a closed form of the light."""
-    return SensorConfig(**{"noise": False, "dark_current_e_per_s": 0.0, "auto_exposure": False, **kw})
+    """No random term and no dark current: the raw DN is a closed form of the light. The mosaic at
+    the render pitch (the references here are per render pixel; the native pitch has its own tests,
+    tests/test_sensor.py)."""
+    return SensorConfig(**{"noise": False, "dark_current_e_per_s": 0.0, "auto_exposure": False,
+                           "mosaic_pitch": "binned", **kw})
 
 
 def plain_isp(**kw) -> IspConfig:
@@ -190,9 +193,13 @@ def test_projector_image_is_the_emission_of_the_pattern():
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp]))
     drive = ctx.pattern.rgb.astype(np.float64)
     b = 1.0 / 80.0
-    ref = b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8])
+    shown = np.round(drive * 255.0) / 255.0  # the default 8-bit drive (rig.projector.bit_depth)
+    ref = b + (1 - b) * shown ** np.array([2.4, 2.0, 1.8])
     np.testing.assert_allclose(ctx.projector_image, ref, atol=2e-6)  # float32 image: measured 3e-8
-    pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true"]))
+    cont = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "rig.projector.bit_depth=null"]))
+    np.testing.assert_allclose(cont.projector_image, b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8]), atol=2e-6)
+    pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true",
+                                                     "rig.projector.bit_depth=null"]))
     np.testing.assert_allclose(pre.projector_image, b + (1 - b) * drive, atol=2e-6)
 
 
@@ -290,8 +297,8 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
 
 
 @pytest.mark.parametrize("sync, metered_quanta, expected_quanta, expected_led", [
-    ("projector_cycle", 2.6, 3, 2.6 / 3),  # rounded up to whole colour cycles, the LEDs dimmed to match
-    ("projector_frame", 1.7, 2, 0.85),  # whole frames
+    ("projector_cycle", 2.6, 2, 1.0),  # rounded down to whole colour cycles: every primary in full
+    ("projector_frame", 1.7, 1, 1.0),  # whole frames
     ("projector_cycle", 0.9, 1, 0.9),  # under one cycle: one cycle, the LEDs dimmed to 0.9
     ("projector_cycle", 0.5, 1, 0.5),  # ... and to 0.5: never shorter than one cycle
     ("free", 2.6, None, 1.0),
@@ -299,9 +306,9 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
 ])
 def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta, expected_led):
     """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (here the 99th
-    percentile of the average light at 0.8 of the well) becomes n >= 1 quanta, n = ceil(t_m / q),
-    q a colour cycle or a frame of the projector, and the projector's LEDs are dimmed to
-    s = t_m / (n q) (the percentile of s·P is linear in s, no ambient), so n quanta meter exactly;
+    percentile of the average light at 0.8 of the well) becomes n >= 1 quanta, n = floor(t_m / q),
+    q a colour cycle or a frame of the projector; where t_m < q the projector's LEDs are dimmed to
+    s = t_m / q (the percentile of s·P is linear in s, no ambient), so one quantum meters exactly;
     the raw DN then carries each primary's share at that exposure (1 for whole cycles) times s.
     A free-running exposure under one cycle stays, flagged ``below_one_cycle``."""
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05",
@@ -580,7 +587,7 @@ def test_vignetting_follows_the_ideal_ray_of_each_distorted_pixel():
 
 @pytest.mark.parametrize("drive, illuminant", [((0.75, 0.15, 0.45), "A"), ((0.1, 0.9, 0.3), "D65"),
                                                ((0.5, 0.5, 0.05), "FL11")])
-def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant):
+def test_ambient_ratio_weights_each_primary_by_its_mean_emission(drive, illuminant):
     """constant setup: R_amb = L_env · π · ∫ S(λ) r(λ) dλ; R_proj = Σ_k P_k a_k ∫ ŝ_k r dλ / (A z²),
     r(λ) = (λ/560) Σ_c QE_c(λ) (the camera's response per joule); the drawn ratio is R_amb/R_proj."""
     from synth.scene.config import SceneRig
@@ -591,7 +598,7 @@ def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant)
     cfg = SceneSamplerConfig(ambient_setups={"constant": 1.0}, ambient_ratio_range=(ratio, ratio),
                              ambient_illuminants=[illuminant], ambient_reference_z_m=z)
     rig = SceneRig(baseline_m=0.165, tan_half_fov_x=0.47, tan_half_fov_y=0.29, projector_centre_m=(0.0825, 0.0, 0.0),
-                   projector_power_w=power, projector_image_area_1m_m2=area, pattern_mean_drive=drive, camera_qe=QE,
+                   projector_power_w=power, projector_image_area_1m_m2=area, projector_mean_emission=drive, camera_qe=QE,
                    projector_spds=SPDS)
     amb = sample_ambient(cfg, rig, np.random.default_rng(5))
     qe, spd = spectra.camera_qe(QE), spectra.projector_spds(SPDS)
@@ -604,11 +611,16 @@ def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant)
     assert r_amb / r_proj == pytest.approx(ratio, rel=1e-6)
 
 
-def test_the_sampler_takes_each_primarys_mean_drive_from_the_pattern():
-    """A precompensated pattern for unequal gammas has a different mean drive per primary."""
+def test_the_sampler_takes_each_primarys_mean_emission_from_the_emitted_image():
+    """A precompensated pattern for unequal gammas: each primary's mean emitted light, from a numpy
+    model of the device (8-bit levels, γ_k, black level 1/1000), not the mean drive."""
+    gammas = (2.6, 2.0, 1.4)
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", "pattern.precompensate=true",
-                                                     "rig.projector.response={model: gamma, gamma: [2.6, 2.0, 1.4]}"]))
-    mean = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3).mean(axis=0)
-    assert np.ptp(mean) > 0.05
-    # measured 1.7e-3: the context averages the float32 pattern in float32 (sequential sums)
-    np.testing.assert_allclose(ctx.scene_rig.pattern_mean_drive, mean, rtol=3e-3)
+                                                     f"rig.projector.response={{model: gamma, gamma: {list(gammas)}}}"]))
+    drive = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3)
+    shown = np.round(drive * 255.0) / 255.0
+    black = 1e-3
+    emitted = black + (1 - black) * shown ** np.asarray(gammas)
+    expected = emitted.mean(axis=0)
+    assert np.ptp(drive.mean(axis=0)) > 0.05 and np.all(np.abs(expected - drive.mean(axis=0)) > 0.05)
+    np.testing.assert_allclose(ctx.scene_rig.projector_mean_emission, expected, rtol=1e-6)
