@@ -315,11 +315,13 @@ camera:
     # scale (the highlight limit; shot noise adds a little).
     auto_exposure_max_saturated: 0.01
     # Auto gain: when the metered exposure exceeds the cap exposure_s, the analogue gain rises up
-    # to this factor (4 = 12 dB; the acA1920-40gc allows 24 dB) so that the metered level is
-    # reached at the cap; the ADC range then clips at full scale / gain (the gain_dn_per_e
-    # recorded in meta.json is the raised one). 1 = no auto gain (the default: the gain stays the
-    # calibrated one).
-    auto_gain_max: 1.0
+    # to this factor (4 = 12 dB, the default; the acA1920-40gc allows 24 dB) so that the metered
+    # level is reached at the cap, as a machine-vision camera's gain auto after its exposure auto;
+    # the ADC range then clips at full scale / gain (the gain_dn_per_e recorded in meta.json is
+    # the raised one; gain_factor in auto_exposure). 1 = no auto gain. At the native-pitch mosaic
+    # a native pixel collects 1/9 of a 1/3-scale bin's light, and the 50 ms cap leaves dark scenes
+    # short of the target without it.
+    auto_gain_max: 4.0
     # Anti-flicker: round the metered exposure down to a whole number of the projector's colour
     # cycles or frames (rig.projector.sequence), never fewer than one, so that a DLP colour
     # sequence delivers every primary in full; where one quantum is longer than the metered

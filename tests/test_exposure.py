@@ -89,8 +89,8 @@ def test_lit_median_meters_only_the_region_and_each_pixel_in_its_own_channel():
 
 def test_percentile_rule_is_registered_and_the_cap_holds():
     assert set(METERING_RULES) >= {"lit_median", "percentile"}
-    cfg = quiet(exposure_s=0.01)
-    c, info = metered_exposure(_image(np.full(12000, 1.0)), cfg)  # far too dark: the cap
+    cfg = quiet(exposure_s=0.01, auto_gain_max=1.0)
+    c, info = metered_exposure(_image(np.full(12000, 1.0)), cfg)  # far too dark: the cap (no auto gain)
     assert c.exposure_s == 0.01 and c.gain_dn_per_e == cfg.gain_dn_per_e
 
 

@@ -64,8 +64,8 @@ def _photon_transfer(cfg: SensorConfig, shape=(256, 256), n_levels: int = 9):
     ],
 )
 def test_photon_transfer_recovers_gain_and_dark_noise(overrides):
-    cfg = SensorConfig(
-        prnu_pct=1.0, dsnu_e=3.0, dark_current_e_per_s=0.0, serial=11, **overrides
+    cfg = SensorConfig(  # EMVA 1288 measures with the camera's auto gain off
+        prnu_pct=1.0, dsnu_e=3.0, dark_current_e_per_s=0.0, serial=11, auto_gain_max=1.0, **overrides
     )
     mu, var = _photon_transfer(cfg)
     dmu, dvar = mu[1:] - mu[0], var[1:] - var[0]
@@ -414,7 +414,8 @@ def test_simulate_raw_info_and_rng_required():
     proj = np.full((8, 8, 3), 1e17, np.float32)
     raw, info = simulate_raw(proj, None, cfg, np.random.default_rng(0), ETENDUE)
     assert raw.dtype == np.uint16 and raw.shape == (8, 8)
-    assert info["config"]["gain_dn_per_e"] == cfg.gain_dn_per_e
+    gain = info["auto_exposure"]["gain_factor"]  # auto gain: raised where the exposure reached its cap
+    assert info["config"]["gain_dn_per_e"] == pytest.approx(cfg.gain_dn_per_e * gain, rel=1e-12)
     assert info["etendue_m2_sr"] == pytest.approx(ETENDUE)
     with pytest.raises(ConfigError, match="rng"):
         simulate_raw(proj, None, cfg, None, ETENDUE)
