@@ -282,7 +282,8 @@ def test_the_pair_chooses_the_led_current_the_native_pitch_sensor_would_choose()
     assert b == 10
     cam = setup.camera
     rng = np.random.default_rng(4)
-    prims = (rng.uniform(0.5, 1.0, (3, cam.height_px, cam.width_px, 3)) * b**2 * 1e16 / 3).astype(np.float32)
+    # bright enough that one colour cycle overexposes: the LEDs are dimmed
+    prims = (rng.uniform(0.5, 1.0, (3, cam.height_px, cam.width_px, 3)) * 20 * b**2 * 1e16 / 3).astype(np.float32)
     amb = np.zeros_like(prims[0])
     led = camera_led_scale(prims.sum(0), amb, setup)
     alone = develop_camera(prims.sum(0), amb, setup, PpnConfig(), "D65", np.random.default_rng(0), prims)

@@ -442,9 +442,12 @@ def test_grey_plane_under_the_projector_comes_out_neutral(tmp_path):
     run_synth(*base, "--out", str(tmp_path / "speckle"))
     run_synth(*base, "--out", str(tmp_path / "grey"), "--set", "pattern={a: 0.95, b: 0.001}")
     lin, u8 = _means(tmp_path / "speckle" / "im0.png")
-    # measured 1.006 / 1.023 (the plane's dim D65 ambient light is bluer than the projector)
-    assert lin[0] / lin[1] == pytest.approx(1.0, abs=0.03) and lin[2] / lin[1] == pytest.approx(1.0, abs=0.03)
-    assert u8[0] / u8[1] == pytest.approx(1.0, abs=0.03) and u8[2] / u8[1] == pytest.approx(1.0, abs=0.03)
+    # measured 0.989 / 1.031 with the native-pitch mosaic (a full-resolution render of the same
+    # scene, the native camera itself, gives 0.982 / 1.045; the big-pixel sensor 1.000 / 1.018): the
+    # plane's dim D65 ambient light is bluer than the projector, and the native pixels' dark speckle
+    # cells sit near the black level. Round one's white (the LEDs' powers ignored) gave 0.72 / 0.81.
+    assert lin[0] / lin[1] == pytest.approx(1.0, abs=0.05) and lin[2] / lin[1] == pytest.approx(1.0, abs=0.05)
+    assert u8[0] / u8[1] == pytest.approx(1.0, abs=0.05) and u8[2] / u8[1] == pytest.approx(1.0, abs=0.05)
     lin, u8 = _means(tmp_path / "grey" / "im0.png")
     # measured 0.990 / 1.008 in 8 bit (0.9998 / 0.9999 without the ambient light)
     assert u8[0] / u8[1] == pytest.approx(1.0, abs=0.03) and u8[2] / u8[1] == pytest.approx(1.0, abs=0.03)
