@@ -294,19 +294,44 @@ camera:
     # Exposure (integration) time, s: the fixed one, or the cap of auto exposure (the default: 50
     # ms at most).
     exposure_s: 0.05
-    # Choose the exposure per frame from the linear passes, as a camera's auto exposure does: the
-    # auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e,
-    # capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.
+    # Choose the exposure per frame from the linear passes, as a camera's auto exposure does, by
+    # the auto_exposure_metering rule over the metering region (the projector-lit pixels, the GT
+    # lit mask, where the caller gives it; else the frame), capped at exposure_s (then the gain
+    # rises up to auto_gain_max). Deterministic in the passes, so sweeps reproduce it.
     auto_exposure: true
-    # Percentile of the pixel signal that is metered.
+    # Metering rule, a key of METERING_RULES: 'lit_median' (the median raw pixel of the metering
+    # region at auto_exposure_target of full scale, shortened so that at most
+    # auto_exposure_max_saturated of the region reaches full scale: a mid-level target with a
+    # highlight limit, as a machine-vision camera's 'target brightness' with a highlight priority)
+    # or 'percentile' (the auto_exposure_percentile of the region's R, G, B signal at
+    # auto_exposure_target: the earlier rule, 99th percentile at 0.8).
+    auto_exposure_metering: lit_median
+    # Percentile of the pixel signal that the 'percentile' rule meters.
     auto_exposure_percentile: 99.0
-    # Metered signal as a fraction of saturation_e.
-    auto_exposure_target: 0.8
-    # Anti-flicker: round the metered exposure down to a whole number (at least one) of the
-    # projector's colour cycles or frames (rig.projector.sequence), so that a DLP colour sequence
-    # delivers every primary in full; 'free': any exposure (the sequence then unbalances the
-    # primaries). Fixed exposures (auto_exposure off) are used as given.
+    # Metered statistic as a fraction of the full scale (the median for 'lit_median', the
+    # percentile for 'percentile').
+    auto_exposure_target: 0.45
+    # 'lit_median': the largest fraction of the metering region whose mean signal may reach full
+    # scale (the highlight limit; shot noise adds a little).
+    auto_exposure_max_saturated: 0.01
+    # Auto gain: when the metered exposure exceeds the cap exposure_s, the analogue gain rises up
+    # to this factor (4 = 12 dB; the acA1920-40gc allows 24 dB) so that the metered level is
+    # reached at the cap; the ADC range then clips at full scale / gain (the gain_dn_per_e
+    # recorded in meta.json is the raised one). 1 = no auto gain (the default: the gain stays the
+    # calibrated one).
+    auto_gain_max: 1.0
+    # Anti-flicker: round the metered exposure down to a whole number of the projector's colour
+    # cycles or frames (rig.projector.sequence), never fewer than one, so that a DLP colour
+    # sequence delivers every primary in full; where one quantum is longer than the metered
+    # exposure, the projector's LEDs are dimmed (a drive-independent scale of the emitted light,
+    # common to both cameras; recorded as projector_led_scale) down to auto_exposure_led_min.
+    # 'free': any exposure (the sequence then unbalances the primaries; an exposure under one
+    # colour cycle is flagged in meta.json). Fixed exposures (auto_exposure off) are used as
+    # given.
     auto_exposure_sync: projector_cycle
+    # Lowest LED current (relative light of the projector) that the synchronised auto exposure may
+    # set; below it one quantum overexposes and is recorded as such.
+    auto_exposure_led_min: 0.01
     # Scale of the projector pass (projector power relative to render).
     projector_gain: 1.0
     # Scale of the ambient pass (ambient level relative to render).
@@ -322,6 +347,18 @@ camera:
     spatial_crosstalk: 0.0
     # Colour filter layout.
     bayer_pattern: RGGB
+    # Pitch of the colour filter array, the noise and the demosaic at rig.resolution_scale < 1
+    # (synth.camera.pitch): 'native', the real camera's (each render pixel is a bin of b x b
+    # native pixels, b = round(1/scale); the mosaic, the per-native-pixel EMVA noise and the
+    # demosaic run at the native pitch and the ISP's linear output is area-downsampled to the
+    # render grid, as a user downsamples a camera's output; raw*.png is the native mosaic) or
+    # 'binned' (one Bayer pixel per render pixel of the bin's area: a big-pixel camera, the
+    # behaviour before this option; cheaper). No effect at scale 1.
+    mosaic_pitch: native
+    # How mosaic_pitch='native' brings the render-pitch optical image to the native pitch, a key
+    # of PITCH_UPSAMPLERS (each keeps every bin's mean): 'cubic' (bicubic, made bin-consistent by
+    # back-projection), 'linear' or 'replicate' (each native pixel takes its bin's value).
+    native_upsample: cubic
     # Saturation capacity, e-.
     saturation_e: 32400.0
     # Temporal dark noise σ_d, e- rms.
@@ -429,8 +466,15 @@ camera:
     # how the thin lens's defocus is made: 'depth' (in the camera stage, from the GT depth: each
     # pixel's light spread over its circle of confusion, in depth layers; no Monte Carlo noise,
     # sweepable; approximate at occlusion edges), 'render' (Mitsuba's thinlens sensor: exact,
-    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus
+    # noisy, needs synth generate) or 'none'. The pinhole model has no defocus: 'depth' reads as
+    # 'none' there, 'render' is refused
     defocus: depth
+    # how defocus='depth' spreads the light, a key of DEPTH_DEFOCUS_METHODS: 'layered' (depth
+    # layers composited front to back with their blurred coverage: a blurred foreground edge lets
+    # the background show through, a sharp one hides a blurred background; the default) or
+    # 'scatter' (each pixel spread over its circle of confusion without occlusion, the method
+    # before 'layered': bands of ±30-37 % at depth edges)
+    depth_defocus: layered
     # interpolation of the rectification remap (OpenCV), as the user's stereo pipeline would run
     # it
     rectify_interpolation: linear

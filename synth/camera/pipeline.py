@@ -17,6 +17,7 @@ import numpy as np
 from synth.camera.isp import Illuminant, process_raw
 from synth.camera.config import IspConfig
 from synth.camera.optics import optical_image, optics_plan, rectify
+from synth.camera.pitch import native_factor, native_to_render, render_to_native
 from synth.camera.ppn import PpnResult, ppn, ppn_to_u8
 from synth.camera.config import PpnConfig
 from synth.camera.sensor import pixel_etendue_m2_sr, simulate_raw
@@ -63,6 +64,14 @@ class CameraSetup:
         return lambda exposure_s: gain * sequence_gains(seq, exposure_s, start_phase)
 
     @property
+    def native_factor(self) -> int:
+        """Native pixels per render pixel along each axis where the mosaic runs at the native
+        pitch (``sensor.mosaic_pitch: native``, :mod:`synth.camera.pitch`); 1 otherwise."""
+        if self.sensor.mosaic_pitch != "native":
+            return 1
+        return native_factor(self.camera.pixel_pitch_um, self.camera.native_pixel_pitch_um)
+
+    @property
     def etendue_m2_sr(self) -> float:
         """Of one render pixel: its area (a bin of native pixels, see
         :func:`synth.rig.geometry.build_rig`), the working f-number (the thin lens focused at
@@ -106,6 +115,32 @@ def sequence_start_phase(sample_seed: int, seq: ProjectorSequenceConfig | None) 
     return float(np.random.default_rng(np.random.SeedSequence([int(sample_seed), 11])).random())
 
 
+def _at_native_pitch(rate: np.ndarray, lens: Callable[[np.ndarray], np.ndarray] | None, factor: int,
+                     method: str) -> np.ndarray:
+    """The optical image formed at the render pitch, then brought to the native pitch."""
+    return render_to_native(rate if lens is None else lens(rate), factor, method)
+
+
+def _to_render_pitch(rgb: np.ndarray, factor: int, then: Callable[[np.ndarray], np.ndarray] | None) -> np.ndarray:
+    out = native_to_render(rgb, factor)
+    return out if then is None else then(out)
+
+
+def sensor_lens(setup: CameraSetup, depth_m: np.ndarray | None) -> tuple[Any, Callable[[np.ndarray], np.ndarray] | None, int]:
+    """(the optics plan, the lens from the render's electron rate to the sensor's pixels, the
+    native factor b): the optical image at the render pitch, then, at ``b > 1`` (the
+    native-pitch mosaic), split into b x b native pixels per render pixel, with the native
+    pixel's etendue (1/b² of the bin's). What the exposure is metered on and what the sensor
+    integrates are the same image (a render-pitch metering mask is resampled to it by
+    :func:`synth.camera.sensor.metering_region`)."""
+    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
+    lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
+    b = setup.native_factor
+    if b > 1:  # the native-pitch sensor: the optical image split into b x b native pixels per bin
+        lens = functools.partial(_at_native_pitch, lens=lens, factor=b, method=setup.sensor.native_upsample)
+    return plan, lens, b
+
+
 def develop_camera(
     proj: np.ndarray,
     amb: np.ndarray,
@@ -116,25 +151,35 @@ def develop_camera(
     primaries: np.ndarray | None = None,
     start_phase: float = 0.0,
     depth_m: np.ndarray | None = None,
+    meter_mask: np.ndarray | None = None,
+    led_scale: float | None = None,
 ) -> CameraImages:
     """One camera: linear passes (QE-weighted photon radiance, [H, W, 3], the ideal rectified
     image; ``primaries``: the projector pass split by primary, [3, H, W, 3]) -> optical image on
     the raw sensor (with the projector's per-primary gains for this exposure) -> raw -> ISP linear
-    RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``).
+    RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``);
+    ``meter_mask``: the auto exposure's metering region (the GT lit mask [H, W]; None: the frame);
+    ``led_scale``: the projector's LED current (None: chosen for this camera alone, see
+    :func:`synth.camera.sensor.simulate_raw`; :func:`develop_pair` chooses it for both).
 
     PPN runs on the rectified linear output of the ISP (before the tone curve), which is where
     the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes; with
     ``ppn.source: image_u8`` on the 8-bit output image, its tone curve inverted.
     """
-    plan = optics_plan(setup.camera, setup.optics, setup.qe_name)
-    lens = functools.partial(optical_image, plan=plan, depth_m=depth_m) if plan.forms_image else None
+    plan, lens, b = sensor_lens(setup, depth_m)
     gains = setup.primary_gains(start_phase)
-    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr, lens, primaries, gains,
-                               setup.exposure_quantum_s)
+    raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr / b**2, lens, primaries, gains,
+                               setup.exposure_quantum_s, meter_mask, led_scale)
+    s_info["colour_cycle"] = colour_cycle_record(setup, s_info["exposure_s_used"])
+    s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch if b > 1 else "native", "native_factor": b,
+                        "pixel_pitch_um": setup.camera.pixel_pitch_um / b, "raw_shape": list(raw.shape),
+                        "native_upsample": setup.sensor.native_upsample if b > 1 else None}
     if gains is not None:
         s_info["projector_sequence"] = {"start_phase": start_phase, "model": setup.sequence.model if setup.sequence else None,
                                         "device_gain": list(setup.projector_gain)}
     resample = None if plan.rect_maps is None else functools.partial(rectify, plan=plan)
+    if b > 1:  # the user's area-downsampling of the native camera's output, then the rectification
+        resample = functools.partial(_to_render_pitch, factor=b, then=resample)
     rgb_u8, linear, i_info = process_raw(raw, setup.sensor, setup.isp, illuminant, resample)
     if ppn_cfg.source == "image_u8":  # decode what the camera delivers, as a real capture
         p = ppn(rgb_u8, ppn_cfg.model_copy(update={"inverse_tone": setup.isp.tone, "gamma": setup.isp.gamma}))
@@ -143,15 +188,51 @@ def develop_camera(
         p = ppn(linear, ppn_cfg)
         ppn_input = "isp linear output (before tone curve), rectified"
     p_u8 = ppn_to_u8(p, ppn_cfg.encoding, ppn_cfg.modulation_full_scale)
+    lit = None if meter_mask is None or not np.any(meter_mask) or np.shape(meter_mask) != p.mask.shape else meter_mask
     info = {
         "optics": plan.info(),
         "sensor": s_info,
         "isp": i_info,
-        "ppn": {**p.info(), "encoding": ppn_cfg.encoding, "input": ppn_input,
+        "ppn": {**p.info(), "valid_fraction_lit": None if lit is None else float(p.mask[lit].mean()),
+                "encoding": ppn_cfg.encoding, "input": ppn_input,
                 "config": ppn_cfg.model_dump(mode="json")},
         "illuminant_for_wb_ccm": str(illuminant),
     }
     return CameraImages(raw, rgb_u8, linear, p, p_u8, info)
+
+
+def colour_cycle_record(setup: CameraSetup, exposure_s: float) -> dict[str, Any] | None:
+    """How the exposure relates to the projector's colour cycle (None without a time-multiplexed
+    sequence): its length in cycles, and ``below_one_cycle`` (an exposure shorter than one colour
+    cycle sees the primaries unbalanced: allowed free-running, flagged here and by ``synth stats``)."""
+    seq = setup.sequence
+    if seq is None or seq.model == "continuous":
+        return None
+    cycles = exposure_s / seq.cycle_s
+    return {"cycle_s": seq.cycle_s, "cycles": cycles, "below_one_cycle": bool(cycles < 1.0 - 1e-9),
+            "sync": setup.sensor.auto_exposure_sync if setup.sensor.auto_exposure else "fixed exposure"}
+
+
+def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetup, meter_mask: np.ndarray | None = None,
+                     depth_m: np.ndarray | None = None) -> float:
+    """The projector LED current this camera's synchronised auto exposure needs
+    (:func:`synth.camera.sensor.led_scale_for_quantum` on the optical images of the projector and
+    ambient light); 1 without auto exposure or an anti-flicker quantum."""
+    from synth.camera.sensor import led_scale_for_quantum, passes_to_electrons
+
+    q = setup.exposure_quantum_s
+    if q is None or proj is None:
+        return 1.0
+    _, lens, b = sensor_lens(setup, depth_m)
+    per_second = setup.sensor.model_copy(update={"exposure_s": 1.0})
+
+    def image(p: np.ndarray | None, a: np.ndarray | None) -> np.ndarray | None:
+        if p is None and a is None:
+            return None
+        r = passes_to_electrons(p, a, per_second, setup.etendue_m2_sr / b**2)
+        return r if lens is None else lens(r)
+
+    return led_scale_for_quantum(image(proj, None), image(None, amb), setup.sensor, q, meter_mask)
 
 
 def develop_pair(
@@ -163,18 +244,24 @@ def develop_pair(
     sample_seed: int,
     primaries: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
     depths: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+    meter_masks: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
 ) -> tuple[CameraImages, CameraImages]:
     """Both cameras, in two threads: numpy's random generators, OpenCV and most numpy kernels
     release the GIL, and each camera has its own generator, so the result does not depend on
     the threading (same arrays as a sequential run). Both exposures start at the same phase of
-    the projector's colour sequence (:func:`sequence_start_phase`)."""
+    the projector's colour sequence (:func:`sequence_start_phase`). One projector lights both
+    cameras: its LED current is the lower of the two cameras' needs (:func:`camera_led_scale`),
+    so that neither synchronised exposure is shorter than one quantum. ``meter_masks``: the
+    cameras' metering regions (the GT lit masks; None: the frame)."""
     from concurrent.futures import ThreadPoolExecutor
 
     phase = sequence_start_phase(sample_seed, setups[0].sequence)
 
-    def one(i: int) -> CameraImages:
-        return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
-                              primaries[i], phase, depths[i])
-
     with ThreadPoolExecutor(max_workers=2) as pool:
+        led = min(pool.map(lambda i: camera_led_scale(proj[i], amb[i], setups[i], meter_masks[i], depths[i]), range(2)))
+
+        def one(i: int) -> CameraImages:
+            return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
+                                  primaries[i], phase, depths[i], meter_masks[i], led)
+
         return tuple(pool.map(one, range(2)))  # type: ignore[return-value]
