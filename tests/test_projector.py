@@ -411,8 +411,11 @@ def test_dlp_imbalance_scales_each_primary_and_biases_the_phase(spectral_inputs)
     base = ["rig.resolution_scale=0.2", f"pattern.cell_px={cell}", "camera.optics.model=pinhole",
             "rig.projector.optics.model=pinhole", "rig.projector.response.model=linear",
             "render.projector_spectral=exact", "render.projector_spp=4", "render.projector_max_depth=2",
-            # 5.4 ms at this binning would saturate: the projector pass is scaled to < 60 % of the full well
-            f"camera.sensor={{noise: false, auto_exposure: false, exposure_s: {t!r}, dark_current_e_per_s: 0, projector_gain: 0.1}}",
+            # 5.4 ms at this binning would saturate: the projector pass is scaled to < 60 % of the full well;
+            # the big-pixel mosaic: at the native pitch each pixel holds 1/25 of the electrons and the
+            # 12-bit DN steps bias the per-pixel ratios by 1-3 % (measured after the native-pitch merge)
+            f"camera.sensor={{noise: false, auto_exposure: false, exposure_s: {t!r}, dark_current_e_per_s: 0, projector_gain: 0.1, "
+            "mosaic_pitch: binned}",
             "camera.isp={white_balance: none, ccm: identity, demosaic: bilinear}"]
     ctx = GenerationContext.build(load_config(None, base))
     r = render_sample(plane_scene(1.0, ambient_radiance_w_m2_sr_nm=0.0), ctx.rig, ctx.projector_image, ctx.spectra,
@@ -724,8 +727,10 @@ def _digest(p: Path) -> str:
 def projector_dataset(tmp_path_factory):
     d = tmp_path_factory.mktemp("projds")
     # a free-running exposure: the anti-flicker default (whole colour cycles) would balance the
-    # primaries whatever the start phase
-    cfg = tiny_config(d / "tiny.yaml", seed=2, camera={"sensor": {"auto_exposure_sync": "free"}})
+    # primaries whatever the start phase, and so would a cap at a whole number of cycles (the
+    # default 1/60 s is 4), which the metered exposure reaches under the native-pitch mosaic:
+    # a cap of 10.1 ms (2.42 cycles)
+    cfg = tiny_config(d / "tiny.yaml", seed=2, camera={"sensor": {"auto_exposure_sync": "free", "exposure_s": 0.0101}})
     out = {}
     for name, sets in (("ideal", ["rig.projector.response.model=linear", "rig.projector.optics.model=pinhole",
                                   "rig.projector.sequence.model=continuous", "rig.projector.bit_depth=null"]),
