@@ -389,11 +389,27 @@ camera:
     # (integrated over the pixel)
     diffraction: true
     # Gaussian aberration blur, sigma in NATIVE pixels (the lens does not change with
-    # rig.resolution_scale)
+    # rig.resolution_scale), on axis at blur_f_number_ref (see blur_aperture_exponent,
+    # blur_field_growth)
     blur_sigma_px: 0.35
+    # f-number at which blur_sigma_px is quoted; at another f-number N the on-axis aberration blur
+    # is blur_sigma_px x (blur_f_number_ref / N)^blur_aperture_exponent
+    blur_f_number_ref: 4.0
+    # how the aberration blur grows as the aperture opens, sigma ∝ N^-p (Seidel: spherical p = 3,
+    # coma 2, astigmatism and field curvature 1; 0 = the same blur at every f-number)
+    blur_aperture_exponent: 1.0
+    # field dependence of the aberration blur: sigma(r) = sigma_axis (1 + g (r / r_corner)²), r
+    # the radius in the ideal image (off-axis astigmatism, coma and field curvature grow with the
+    # field; 0 = uniform)
+    blur_field_growth: 0.5
     # lateral chromatic aberration: radial magnification of R, G, B relative to the nominal image,
     # parts per million (displacement at radius r = ppm·1e-6·r)
     lateral_ca_ppm: [300.0, 0.0, -350.0]
+    # axial (longitudinal) chromatic aberration: where the image of R, G, B forms relative to the
+    # sensor plane along the axis, µm (positive: behind the sensor, so the channel is focused
+    # farther than focus_distance_m). Each channel gets its own focus distance in the depth
+    # defocus (defocus='depth'; a pinhole has none, and the 'render' method does not model it)
+    axial_ca_um: [6.0, 0.0, 6.0]
     # cos⁴ of the field angle in the light collection
     natural_vignetting: true
     # mechanical vignetting: fraction of light lost at the image corner (two-circle model: the
@@ -423,6 +439,13 @@ camera:
     # 'scatter' (each pixel spread over its circle of confusion without occlusion, the method
     # before 'layered': bands of ±30-37 % at depth edges)
     depth_defocus: layered
+    # interpolation of the lens's own warp (lateral colour + distortion, ideal -> raw): 'spline3'
+    # (scipy's interpolating cubic B-spline at exact positions: a spot's centroid moves by the
+    # lateral colour exactly), 'opencv_cubic' (cv2.remap with float32 maps, positions to 1/32 px:
+    # about 20x faster, 0.8 % RMS of the image and 0.016 rad of phase from 'spline3' on the
+    # full-resolution plane, X or 'opencv_lanczos4' (5x faster, 0.4 %, 0.008 rad). Measured by
+    # `python -m synth.bench.optics warp`
+    warp_interpolation: spline3
     # interpolation of the rectification remap (OpenCV), as the user's stereo pipeline would run
     # it
     rectify_interpolation: linear

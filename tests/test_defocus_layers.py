@@ -120,3 +120,31 @@ def test_pinhole_over_default_yaml_through_the_cli(tmp_path):
     assert optics["model"] == "pinhole" and optics["defocus"] == "none"
     with pytest.raises(ValueError, match="needs a thin lens"):
         CameraOpticsConfig(model="pinhole", defocus="render")
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_unequal_radiance_planes_follow_the_thin_lens(case):
+    """A foreground twice as bright as the background: the thin lens mixes them by the share of the
+    aperture that sees each. On the background's side (past the edge pixel, which the pinhole image
+    mixes and the GT gives one depth) the layered composite follows it within 10 % of the background
+    (a blurred foreground edge is semi-transparent over it, a sharp one hides a blurred background).
+    On the foreground's side of a blurred foreground edge the lens sees the background the pinhole
+    image hides: the composite fills it with the foreground (within 35 % at the edge pixel), and its
+    largest error stays below the scatter's."""
+    img, coc, _ = two_planes(*CASES[case], checker=False, n=256)
+    fg = np.arange(W) < X0
+    img *= np.where(fg, 2.0, 1.0)[None, :, None].astype(np.float32)
+    c_fg, _ = CASES[case]
+    n = 4096
+    r, th = np.sqrt((np.arange(n) + 0.5) / n), np.arange(n) * math.pi * (3 - math.sqrt(5))
+    jx = np.random.default_rng(1).random(n) - 0.5
+    u = np.arange(W, dtype=np.float64)[:, None] + jx
+    ref = np.where(u + r * np.cos(th) * c_fg / 2 < X0, 2.0, 1.0).mean(axis=1)  # depends on u only
+    err = np.abs(opt.defocus_layered(img, coc)[H // 2, :, 0] - ref)
+    old = np.abs(opt.defocus_scatter(img, coc)[H // 2, :, 0] - ref)
+    bg = slice(X0 + 1, W - 8)
+    assert err[bg].max() <= 0.1
+    rest = np.zeros(W, bool)
+    rest[8:-8] = True
+    rest[X0] = False  # the mixed edge pixel
+    assert err[rest].max() <= 0.35 and err[rest].max() < old[rest].max()

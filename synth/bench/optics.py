@@ -158,7 +158,8 @@ def thin_lens_render_cost(config: str = "render_configs/default.yaml", spp_facto
     return out
 
 
-def depth_defocus_error(config: str = "render_configs/default.yaml", reference_spp: int = 256) -> dict[str, Any]:
+def depth_defocus_error(config: str = "render_configs/default.yaml", reference_spp: int = 256,
+                        overrides: list[str] | None = None) -> dict[str, Any]:
     """The depth-layered defocus of the camera stage against a thin-lens render at
     ``reference_spp`` (multi-jittered, point-lookup pattern) of the first sampled scene of
     ``config``; both through the same camera stage with the noise off and the rest of the lens
@@ -166,7 +167,7 @@ def depth_defocus_error(config: str = "render_configs/default.yaml", reference_s
     from synth.bench.noise import _wrapped
     from synth.render.passes import render_projector_crop, render_sample
 
-    ctx, spec, seed = _context(config, [])
+    ctx, spec, seed = _context(config, list(overrides or []))
     lens = ctx.cfg.camera.lenses()[0]
     if not lens.thin_lens:
         raise ValueError(f"{config}: camera.optics is not a thin lens; nothing to compare")
@@ -287,8 +288,99 @@ def native_pitch_phase_error(scale: float = 1.0 / 3.0, border_px: int = 8, repea
     return out
 
 
+def lens_warp_error(repeats: int = 2) -> dict[str, Any]:
+    """Issue 22.2: each lens-warp interpolation (``camera.optics.warp_interpolation``) against
+    ``spline3`` (scipy's cubic B-spline, the method before) on the full-resolution projector pass
+    of ``scenes/plane_1m.yaml`` after the PSF blur, the default lens (lateral colour + distortion),
+    all three channels: image RMS relative to the mean and phase RMS over the modulated pixels
+    (16 px from the frame), and seconds per camera (three channels)."""
+    import cv2
+
+    from synth.bench.noise import _decode, _wrapped
+    from synth.camera import optics as opt
+
+    ctx, d = _plane_passes(1.0, [])
+    s = ctx.camera_setups()[0]
+    plan = opt.optics_plan(s.camera, s.optics, s.qe_name)
+    img = np.asarray(d["proj"], np.float32) / np.float32(d["proj"].mean())
+    blur = [cv2.filter2D(np.ascontiguousarray(img[..., c]), -1, plan.kernels[c], borderType=cv2.BORDER_REFLECT)
+            for c in range(3)]
+
+    def warp(name: str) -> tuple[np.ndarray, float]:
+        fn = opt.WARP_METHODS[name]
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = np.stack([fn(blur[c], plan.raw_maps[c]) for c in range(3)], -1)
+            times.append(time.perf_counter() - t0)
+        return out, float(np.median(times))
+
+    ref, ref_s = warp("spline3")
+    phi, mod = _decode(ref)
+    sel = mod > 0.1 * np.percentile(mod, 99)
+    sel[:16] = sel[-16:] = False
+    sel[:, :16] = sel[:, -16:] = False
+    out: dict[str, Any] = {"resolution": f"{s.camera.width_px}x{s.camera.height_px}", "spline3_s": ref_s}
+    for name in opt.WARP_METHODS:
+        if name == "spline3":
+            continue
+        w, t = warp(name)
+        out[name] = {"seconds": t, "image_rel_rms": float(np.sqrt(np.mean((w - ref)[sel] ** 2)) / float(ref[sel].mean())),
+                     "phase_rms_rad": float(np.sqrt(np.mean(_wrapped(_decode(w)[0] - phi)[sel] ** 2)))}
+    return out
+
+
+def checker_edge_bands(coc_px: float = 8.0, n: int = 1024) -> dict[str, Any]:
+    """Issue 20.2: the bands at the edge of two equal-mean checker planes (a half-plane foreground
+    over a background; 8 px checkers), each depth-defocus method against the exact thin lens
+    (the aperture sampled, see ``tests/test_defocus_layers.py``): the largest deviation of the
+    row-mean profile across the edge, for a blurred foreground over a sharp background, a sharp
+    foreground over a blurred background and flat (equal radiance) planes."""
+    from synth.camera import optics as opt
+
+    h, w, x0, period = 48, 112, 56, 8
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+
+    def tex(uu: np.ndarray, vv: np.ndarray, checker: bool, phase: float) -> np.ndarray:
+        if not checker:
+            return np.ones_like(uu)
+        return 0.5 + 0.4 * np.sign(np.sin(np.pi * (uu + phase) / period) * np.sin(np.pi * (vv + 0.5 * phase) / period))
+
+    r, th = np.sqrt((np.arange(n) + 0.5) / n), np.arange(n) * math.pi * (3 - math.sqrt(5))
+    ax, ay = r * np.cos(th), r * np.sin(th)
+    ss = (np.arange(8) + 0.5) / 8 - 0.5
+    out: dict[str, Any] = {"coc_px": coc_px}
+    for case, (cf, cb) in {"blurred foreground": (coc_px, 0.0), "blurred background": (0.0, -coc_px)}.items():
+        for checker in (True, False):
+            pin = sum(np.where(u + dx < x0, tex(u + dx, v + dy, checker, 0.0), tex(u + dx, v + dy, checker, 3.0))
+                      for dx in ss for dy in ss) / 64.0
+            rng = np.random.default_rng(0)
+            ref = np.zeros((h, w))
+            for k in range(0, n, 256):
+                uu, vv = u[..., None] + rng.random(256) - 0.5, v[..., None] + rng.random(256) - 0.5
+                uf, vf, ub, vb = uu + ax[k:k + 256] * cf / 2, vv + ay[k:k + 256] * cf / 2, uu + ax[k:k + 256] * cb / 2, vv + ay[k:k + 256] * cb / 2
+                ref += np.where(uf < x0, tex(uf, vf, checker, 0.0), tex(ub, vb, checker, 3.0)).sum(-1)
+            ref /= n
+            img = np.repeat(pin[..., None], 3, axis=2).astype(np.float32)
+            coc = np.where(u < x0, cf, cb)
+            for name, fn in opt.DEPTH_DEFOCUS_METHODS.items():
+                t0 = time.perf_counter()
+                res = fn(img, coc)[..., 0].astype(np.float64)
+                band = res.mean(axis=0)[12:-12] / ref.mean(axis=0)[12:-12] - 1.0
+                out[f"{case}, {'checker' if checker else 'flat'}, {name}"] = {
+                    "band_min": float(band.min()), "band_max": float(band.max()), "seconds": time.perf_counter() - t0}
+    return out
+
+
+def depth_defocus_methods(config: str = "render_configs/default.yaml", reference_spp: int = 256) -> dict[str, Any]:
+    """:func:`depth_defocus_error` for each depth-defocus method (the same reference render)."""
+    return {name: depth_defocus_error(config, reference_spp, [f"camera.optics.depth_defocus={name}"])
+            for name in ("layered", "scatter")}
+
+
 #: the measurements ``python -m synth.bench.optics NAME`` runs (each prints its JSON)
-MEASUREMENTS: dict[str, Any] = {"pitch": native_pitch_phase_error}
+MEASUREMENTS: dict[str, Any] = {"pitch": native_pitch_phase_error, "warp": lens_warp_error, "edge": checker_edge_bands,
+                                "defocus": depth_defocus_methods}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -102,7 +102,8 @@ def _hat(x: np.ndarray, layer: int) -> np.ndarray:
 
 
 def _disc_blur(a: np.ndarray, diameter_px: float) -> np.ndarray:
-    return cv2.filter2D(a, -1, disc_kernel(diameter_px), borderType=cv2.BORDER_REFLECT)
+    # OpenCV drops a trailing singleton channel: keep the input's shape
+    return cv2.filter2D(a, -1, disc_kernel(diameter_px), borderType=cv2.BORDER_REFLECT).reshape(a.shape)
 
 
 def defocus_scatter(image: F32Array, coc_px: np.ndarray) -> F32Array:
@@ -130,6 +131,19 @@ def defocus_scatter(image: F32Array, coc_px: np.ndarray) -> F32Array:
 #: layers of :func:`defocus_layered` hide the layers at least this many steps behind them (a
 #: continuous surface spread over two neighbouring layers does not occlude itself)
 OCCLUSION_GAP_LAYERS = 2
+
+
+def _support(m: np.ndarray, diameter_px: float) -> tuple[slice, slice] | None:
+    """The rows and columns where the layer weight ``m`` is non-zero, grown by the disc's radius
+    (the part of the image a layer's blur can reach); None for an empty layer. Blurring the crop
+    equals blurring the whole image there: outside the layer the weight is 0, and the crop meets
+    the image border only where the image's own border (reflected) is."""
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if not rows.size:
+        return None
+    r = disc_kernel(diameter_px).shape[0] // 2 if diameter_px > 0 else 0
+    h, w = m.shape
+    return (slice(max(0, rows[0] - r), min(h, rows[-1] + r + 1)), slice(max(0, cols[0] - r), min(w, cols[-1] + r + 1)))
 
 
 def defocus_layered(image: F32Array, coc_px: np.ndarray) -> F32Array:
@@ -167,15 +181,20 @@ def defocus_layered(image: F32Array, coc_px: np.ndarray) -> F32Array:
         while pending and pending[0][0] >= layer + OCCLUSION_GAP_LAYERS:
             trans *= 1.0 - np.minimum(pending.pop(0)[1], 1.0)
         m = _hat(x, layer)
-        if not m.any():
+        box = _support(m, abs(layer) * DEFOCUS_LAYER_STEP_PX)
+        if box is None:
             continue
         d = abs(layer) * DEFOCUS_LAYER_STEP_PX
-        src = image * m[..., None]
-        if d > 0:
-            src, m = _disc_blur(src, d), _disc_blur(m, d)
-        out += trans[..., None] * src
-        weight += trans * m
-        pending.append((layer, m))
+        cov = np.zeros((h, w), np.float32)
+        ys, xs = box
+        mb = np.ascontiguousarray(m[ys, xs])
+        src = image[ys, xs] * mb[..., None]
+        if d > 0:  # blurred within the layer's bounding box (the kernel's reach around it)
+            src, mb = _disc_blur(src, d), _disc_blur(mb, d)
+        cov[ys, xs] = mb
+        out[ys, xs] += trans[ys, xs, None] * src
+        weight[ys, xs] += trans[ys, xs] * mb
+        pending.append((layer, cov))
     np.maximum(weight, 1e-6, out=weight)
     out /= weight[..., None]
     return out
@@ -190,10 +209,19 @@ DEPTH_DEFOCUS_METHODS.add("scatter", defocus_scatter)
 def defocus_by_depth(image: F32Array, depth_m: np.ndarray, cam: PinholeCamera, optics: CameraOpticsConfig) -> F32Array:
     """Thin-lens defocus of the ideal (pinhole) image from its depth, by
     ``optics.depth_defocus`` (:data:`DEPTH_DEFOCUS_METHODS`): ``layered`` (occlusion-aware, the
-    default, :func:`defocus_layered`) or ``scatter`` (:func:`defocus_scatter`). The error against
+    default, :func:`defocus_layered`) or ``scatter`` (:func:`defocus_scatter`); with axial colour
+    (``axial_ca_um``) each channel about its own focus distance
+    (:meth:`~synth.rig.lens.CameraOpticsConfig.channel_focus_distance_m`). The error against
     the ``render`` method is measured by ``python -m synth.bench.optics defocus``."""
     fn = DEPTH_DEFOCUS_METHODS.get_method(optics.depth_defocus, key="camera.optics.depth_defocus")
-    return fn(image, signed_coc_px(depth_m, cam, optics))
+    if not any(optics.axial_ca_um):
+        return fn(image, signed_coc_px(depth_m, cam, optics))
+    # axial colour: each channel defocused about its own focus distance
+    out = np.empty(image.shape, np.float32)
+    for c in range(image.shape[-1]):
+        s_c = optics.channel_focus_distance_m(c, cam.focal_length_mm)
+        out[..., c] = fn(np.ascontiguousarray(image[..., c:c + 1]), signed_coc_px(depth_m, cam, optics, s_c))[..., 0]
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -242,12 +270,16 @@ def _pixel_integrated(psf_fn, radius_px: int, pitch_um: float, oversample: int) 
 
 @functools.lru_cache(maxsize=32)
 def psf_kernel(optics: CameraOpticsConfig, pixel_pitch_um: float, native_pixel_pitch_um: float, channel: int,
-               qe_name: str) -> np.ndarray | None:
+               qe_name: str, sigma_native_px: float | None = None) -> np.ndarray | None:
     """The lens PSF of one channel as a normalised float32 convolution kernel at the render pitch:
     the polychromatic Airy pattern (the channel's wavelengths, :func:`channel_wavelengths_nm`) at the
-    working f-number, integrated over the pixel, convolved with a Gaussian of ``blur_sigma_px``
-    native pixels. None when the lens is ideal (no blur)."""
-    sigma_px = optics.blur_sigma_px * native_pixel_pitch_um / pixel_pitch_um
+    working f-number, integrated over the pixel, convolved with a Gaussian of ``sigma_native_px``
+    native pixels (default the lens's on-axis aberration blur at its f-number,
+    :meth:`~synth.rig.lens.CameraOpticsConfig.aberration_sigma_native_px`). None when the lens is
+    ideal (no blur)."""
+    if sigma_native_px is None:
+        sigma_native_px = float(optics.aberration_sigma_native_px(0.0))
+    sigma_px = sigma_native_px * native_pixel_pitch_um / pixel_pitch_um
     kernel: np.ndarray | None = None
     if optics.diffraction:
         wl, wt = channel_wavelengths_nm(qe_name)[channel]
@@ -471,6 +503,36 @@ def relative_illumination(cam: PinholeCamera, optics: CameraOpticsConfig) -> F32
 
 
 # --------------------------------------------------------------------------------------------
+# Field-dependent aberration blur
+# --------------------------------------------------------------------------------------------
+
+
+def field_radius_rel(cam: PinholeCamera) -> np.ndarray:
+    """float64 [H, W]: each pixel's radius from the principal point in the ideal image, relative to
+    the corner's."""
+    v, u = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(np.float64)
+    corner = math.hypot(0.5 * (cam.width_px - 1), 0.5 * (cam.height_px - 1))
+    return np.hypot(u - cam.cx_px, v - cam.cy_px) / corner
+
+
+@functools.lru_cache(maxsize=8)
+def field_blur_weight(cam: PinholeCamera, optics: CameraOpticsConfig) -> F32Array | None:
+    """float32 [H, W]: the weight of the corner's PSF (the Gaussian at ``sigma_axis (1 + g)``)
+    against the axis's PSF in the field-dependent blur (``blur_field_growth`` g): linear in the
+    variance, ``w = (σ(r)² - σ_axis²) / (σ_corner² - σ_axis²)``, so that the blend of the two kernels
+    has the second moment of the Gaussian of σ(r) (convolved with the same diffraction pattern).
+    None: the blur does not depend on the field."""
+    if optics.blur_field_growth == 0 or optics.blur_sigma_px == 0:
+        return None
+    s_axis = float(optics.aberration_sigma_native_px(0.0))
+    s_corner = float(optics.aberration_sigma_native_px(1.0))
+    s_r = optics.aberration_sigma_native_px(field_radius_rel(cam))
+    w = ((s_r**2 - s_axis**2) / (s_corner**2 - s_axis**2)).astype(np.float32)
+    w.setflags(write=False)
+    return w
+
+
+# --------------------------------------------------------------------------------------------
 # The plan and the stage
 # --------------------------------------------------------------------------------------------
 
@@ -485,6 +547,9 @@ class OpticsPlan:
     raw_maps: tuple[tuple[F32Array, F32Array] | None, ...]
     illumination: F32Array | None
     rect_maps: tuple[F32Array, F32Array] | None
+    #: the PSF at the image corner per channel, and its weight per pixel (field-dependent blur)
+    corner_kernels: tuple[np.ndarray | None, ...] = (None, None, None)
+    field_weight: F32Array | None = None
 
     @property
     def forms_image(self) -> bool:
@@ -492,6 +557,12 @@ class OpticsPlan:
         vignetting)."""
         return (self.optics.defocus == "depth" or any(k is not None for k in self.kernels)
                 or any(m is not None for m in self.raw_maps) or self.illumination is not None)
+
+    @property
+    def axial_ca_active(self) -> bool:
+        """Whether the channels defocus with their own focus distances (``axial_ca_um`` with
+        ``defocus: depth``)."""
+        return self.optics.defocus == "depth" and any(self.optics.axial_ca_um)
 
     @property
     def is_identity(self) -> bool:
@@ -508,6 +579,11 @@ class OpticsPlan:
             "defocus": self.optics.defocus,
             "thin_lens_render": self.optics.renders_defocus,
             "psf_kernel_size_px": [None if k is None else int(k.shape[0]) for k in self.kernels],
+            "aberration_sigma_native_px": {"axis": float(self.optics.aberration_sigma_native_px(0.0)),
+                                           "corner": float(self.optics.aberration_sigma_native_px(1.0))},
+            "axial_ca": {"active": self.axial_ca_active,
+                         "focus_distance_m": [self.optics.channel_focus_distance_m(c, self.cam.focal_length_mm)
+                                              for c in range(3)]},
             "corner_relative_illumination": None if self.illumination is None else float(
                 min(self.illumination[0, 0], self.illumination[-1, -1], self.illumination[0, -1],
                     self.illumination[-1, 0])),
@@ -520,8 +596,28 @@ def optics_plan(cam: PinholeCamera, optics: CameraOpticsConfig, qe_name: str) ->
     kernels = tuple(psf_kernel(optics, cam.pixel_pitch_um, cam.native_pixel_pitch_um, c, qe_name) for c in range(3))
     dist = tuple(float(x) for x in optics.distortion)
     raw_maps = tuple(raw_to_ideal_maps(cam, dist, float(optics.lateral_ca_ppm[c])) for c in range(3))
+    weight = field_blur_weight(cam, optics)
+    corner: tuple[np.ndarray | None, ...] = (None, None, None)
+    if weight is not None:
+        s_corner = float(optics.aberration_sigma_native_px(1.0))
+        corner = tuple(psf_kernel(optics, cam.pixel_pitch_um, cam.native_pixel_pitch_um, c, qe_name, s_corner)
+                       for c in range(3))
     return OpticsPlan(cam, optics, kernels, raw_maps, relative_illumination(cam, optics),
-                      rectification_maps(cam, optics))
+                      rectification_maps(cam, optics), corner, weight)
+
+
+def _warp_opencv(flag: int) -> Callable[[F32Array, tuple[F32Array, F32Array]], F32Array]:
+    def warp(ch: F32Array, maps: tuple[F32Array, F32Array]) -> F32Array:
+        """``cv2.remap`` with the float32 maps (OpenCV tabulates the sub-pixel positions to 1/32 px);
+        light is never negative; raw pixels whose ray leaves the rendered field get 0."""
+        mx, my = maps
+        out = cv2.remap(ch, mx, my, flag, borderMode=cv2.BORDER_REFLECT)  # scipy's 'reflect'
+        h, w = ch.shape
+        out[(mx < -0.5) | (mx > w - 0.5) | (my < -0.5) | (my > h - 0.5)] = 0.0
+        np.maximum(out, 0.0, out=out)
+        return out
+
+    return warp
 
 
 def _warp(ch: F32Array, maps: tuple[F32Array, F32Array]) -> F32Array:
@@ -541,11 +637,18 @@ def _warp(ch: F32Array, maps: tuple[F32Array, F32Array]) -> F32Array:
     return out
 
 
+#: the lens warp's interpolation (``camera.optics.warp_interpolation``): ``fn(channel, maps)``
+WARP_METHODS: Registry[Callable[[F32Array, tuple[F32Array, F32Array]], F32Array]] = Registry("lens warp interpolation")
+WARP_METHODS.add("opencv_cubic", _warp_opencv(cv2.INTER_CUBIC))
+WARP_METHODS.add("opencv_lanczos4", _warp_opencv(cv2.INTER_LANCZOS4))
+WARP_METHODS.add("spline3", _warp)
+
+
 def optical_image(rate: F32Array, plan: OpticsPlan, depth_m: np.ndarray | None = None) -> F32Array:
     """The ideal rectified image (float32 [H, W, 3], any linear unit) -> the optical image on the
     raw sensor: defocus from the depth (``defocus: depth``, :func:`defocus_by_depth`; ``depth_m``
     the GT z-depth [H, W]), then per channel the PSF blur, the chromatic-aberration + distortion
-    warp (:func:`_warp`), then the relative illumination."""
+    warp (:data:`WARP_METHODS`, ``warp_interpolation``), then the relative illumination."""
     if not plan.forms_image:
         return rate
     if plan.optics.defocus == "depth":
@@ -557,10 +660,14 @@ def optical_image(rate: F32Array, plan: OpticsPlan, depth_m: np.ndarray | None =
         ch = np.ascontiguousarray(rate[..., c], dtype=np.float32)
         k = plan.kernels[c]
         if k is not None:
-            ch = cv2.filter2D(ch, -1, k, borderType=cv2.BORDER_REFLECT)
+            blurred = cv2.filter2D(ch, -1, k, borderType=cv2.BORDER_REFLECT)
+            if plan.field_weight is not None:  # the field-dependent blur: axis and corner PSFs blended
+                corner = cv2.filter2D(ch, -1, plan.corner_kernels[c], borderType=cv2.BORDER_REFLECT)
+                blurred += plan.field_weight * (corner - blurred)
+            ch = blurred
         m = plan.raw_maps[c]
         if m is not None:
-            ch = _warp(ch, m)
+            ch = WARP_METHODS.get_method(plan.optics.warp_interpolation, key="camera.optics.warp_interpolation")(ch, m)
         out[..., c] = ch
     if plan.illumination is not None:
         out *= plan.illumination[..., None]

@@ -26,8 +26,16 @@ lens (labelled approximations: no lens was measured):
 * ``blur_sigma_px`` 0.35 native px: the residual aberrations of a 5-MP-rated 12 mm lens at f/4
   (MTF50 about 0.3 cycles/px, a typical datasheet value), as a Gaussian, on top of diffraction
   (Airy radius 1.22 λ N = 2.7 µm = 0.46 px at 550 nm);
+* ``blur_aperture_exponent`` 1 and ``blur_field_growth`` 0.5: the aberration blur grows as 1/N
+  when the aperture opens (0.35 px at f/4, 1.0 px at f/1.4: the MTF50 of such lenses wide open,
+  about 0.15 cycles/px on datasheets, against 0.3 at f/4) and by half from the axis to the corner
+  (datasheet MTF50 at the corner about two thirds of the centre's); labelled approximations,
+  between the Seidel terms (spherical 1/N³, coma 1/N², astigmatism and field curvature 1/N and r²);
 * ``lateral_ca_ppm`` (R, G, B) = (300, 0, -350): lateral colour of about 2 µm (0.34 px) at the
   image corner (radius 6.6 mm), typical of machine-vision lenses of this class;
+* ``axial_ca_um`` (R, G, B) = (6, 0, 6): the secondary spectrum of an achromat, about f/2000
+  (Kingslake, *Lens Design Fundamentals*: f/2200 for a BK7/F2 doublet), 6 µm at 12 mm, red and blue
+  both focusing behind green (a blur disc of 6 µm / N = 1.5 µm, 0.26 px, at f/4 on the focus plane);
 * natural vignetting cos⁴θ (28.9° at the corner: 0.586) plus mechanical vignetting ``vignetting``
   0.08 (the two-circle model of the pupil clipped by a barrel, from ``vignetting_onset`` 0.6 of
   the corner radius);
@@ -181,7 +189,11 @@ _IDEAL: dict[str, Any] = {
     "transmittance": 0.9,
     "diffraction": False,
     "blur_sigma_px": 0.0,
+    "blur_f_number_ref": 4.0,
+    "blur_aperture_exponent": 0.0,
+    "blur_field_growth": 0.0,
     "lateral_ca_ppm": (0.0, 0.0, 0.0),
+    "axial_ca_um": (0.0, 0.0, 0.0),
     "natural_vignetting": False,
     "vignetting": 0.0,
     "vignetting_onset": 0.6,
@@ -202,7 +214,10 @@ CAMERA_LENS_MODELS.add("thinlens", LensModel(
         **_IDEAL,
         "diffraction": True,
         "blur_sigma_px": 0.35,
+        "blur_aperture_exponent": 1.0,
+        "blur_field_growth": 0.5,
         "lateral_ca_ppm": (300.0, 0.0, -350.0),
+        "axial_ca_um": (6.0, 0.0, 6.0),
         "natural_vignetting": True,
         "vignetting": 0.08,
         "distortion": (-0.05, 0.02, 1e-4, -1e-4),
@@ -228,10 +243,26 @@ class CameraOpticsConfig(LensConfig):
     diffraction: bool = Field(False, description="blur each channel with the Airy pattern of its QE-weighted "
                               "wavelengths at the f-number (integrated over the pixel)")
     blur_sigma_px: float = Field(0.0, ge=0.0, le=20.0, description="Gaussian aberration blur, sigma in NATIVE "
-                                 "pixels (the lens does not change with rig.resolution_scale)")
+                                 "pixels (the lens does not change with rig.resolution_scale), on axis at "
+                                 "blur_f_number_ref (see blur_aperture_exponent, blur_field_growth)")
+    blur_f_number_ref: float = Field(4.0, ge=0.7, le=64.0, description="f-number at which blur_sigma_px is "
+                                     "quoted; at another f-number N the on-axis aberration blur is blur_sigma_px x "
+                                     "(blur_f_number_ref / N)^blur_aperture_exponent")
+    blur_aperture_exponent: float = Field(0.0, ge=0.0, le=3.0, description="how the aberration blur grows as "
+                                          "the aperture opens, sigma ∝ N^-p (Seidel: spherical p = 3, coma 2, "
+                                          "astigmatism and field curvature 1; 0 = the same blur at every f-number)")
+    blur_field_growth: float = Field(0.0, ge=0.0, le=10.0, description="field dependence of the aberration blur: "
+                                     "sigma(r) = sigma_axis (1 + g (r / r_corner)²), r the radius in the ideal "
+                                     "image (off-axis astigmatism, coma and field curvature grow with the field; "
+                                     "0 = uniform)")
     lateral_ca_ppm: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0), description="lateral chromatic aberration: radial magnification of R, G, B relative to "
         "the nominal image, parts per million (displacement at radius r = ppm·1e-6·r)")
+    axial_ca_um: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="axial (longitudinal) chromatic aberration: where the image of R, G, B forms "
+        "relative to the sensor plane along the axis, µm (positive: behind the sensor, so the channel is focused "
+        "farther than focus_distance_m). Each channel gets its own focus distance in the depth defocus "
+        "(defocus='depth'; a pinhole has none, and the 'render' method does not model it)")
     natural_vignetting: bool = Field(False, description="cos⁴ of the field angle in the light collection")
     vignetting: float = Field(0.0, ge=0.0, lt=1.0, description="mechanical vignetting: fraction of light lost "
                               "at the image corner (two-circle model: the pupil clipped by the lens barrel)")
@@ -254,9 +285,40 @@ class CameraOpticsConfig(LensConfig):
         "background show through, a sharp one hides a blurred background; the default) or 'scatter' (each "
         "pixel spread over its circle of confusion without occlusion, the method before 'layered': bands of "
         "±30-37 % at depth edges)")
+    warp_interpolation: Literal["spline3", "opencv_cubic", "opencv_lanczos4"] = Field(
+        "spline3", description="interpolation of the lens's own warp (lateral colour + distortion, ideal -> raw): "
+        "'spline3' (scipy's interpolating cubic B-spline at exact positions: a spot's centroid moves by the "
+        "lateral colour exactly), 'opencv_cubic' (cv2.remap with float32 maps, positions to 1/32 px: about 20x "
+        "faster, 0.8 % RMS of the image and 0.016 rad of phase from 'spline3' on the full-resolution plane, X or 'opencv_lanczos4' (5x faster, 0.4 %, "
+        "0.008 rad). Measured by `python -m synth.bench.optics warp`")
     rectify_interpolation: Literal["nearest", "linear", "cubic", "lanczos4"] = Field(
         "linear", description="interpolation of the rectification remap (OpenCV), as the user's stereo "
         "pipeline would run it")
+
+    @field_validator("axial_ca_um")
+    @classmethod
+    def _axial_range(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(math.isfinite(x) and abs(x) <= 500.0 for x in v):
+            raise ValueError(f"axial_ca_um must be three finite shifts within ±500 µm, got {list(v)}")
+        return v
+
+    def channel_focus_distance_m(self, channel: int, focal_length_mm: float) -> float:
+        """The distance channel ``channel`` is focused at, m: the thin-lens image of
+        ``focus_distance_m`` at ``v = f S / (S - f)`` moved by ``axial_ca_um``, ``1/S_c = 1/S +
+        1/(v + δ_c) - 1/v`` (infinity, 1e6 m, where the shift puts the focus beyond it)."""
+        d = float(self.axial_ca_um[channel]) * 1e-6
+        if d == 0.0:
+            return self.focus_distance_m
+        f, s = focal_length_mm * 1e-3, self.focus_distance_m
+        v = f * s / (s - f)
+        inv = 1.0 / s + 1.0 / (v + d) - 1.0 / v
+        return 1.0 / inv if inv > 1e-6 else 1e6
+
+    def aberration_sigma_native_px(self, r_rel: Any = 0.0) -> Any:
+        """Gaussian aberration blur, sigma in native px, at the relative field radius ``r_rel``
+        (1 = the image corner): ``blur_sigma_px (N_ref/N)^p (1 + g r_rel²)``."""
+        axis = self.blur_sigma_px * (self.blur_f_number_ref / self.f_number) ** self.blur_aperture_exponent
+        return axis * (1.0 + self.blur_field_growth * np.square(r_rel))
 
     @field_validator("distortion")
     @classmethod
