@@ -15,10 +15,14 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: A 96x60 render with the cheapest settings the samplers accept: real Mitsuba, seconds a pair.
+#: A 96x60 render with the cheapest settings the samplers accept: real Mitsuba, seconds a pair. The
+#: camera is the 96x60 big-pixel sensor (``mosaic_pitch: binned``): the default native pitch would
+#: develop each image on the 1920x1200 sensor (tests/test_native_pitch.py and the CLI test of
+#: tests/test_defocus_layers.py cover it).
 TINY_RENDER = {
     "rig": {"resolution_scale": 0.05},
     "render": {"projector_spp": 4, "ambient_spp": 4, "projector_max_depth": 2, "ambient_max_depth": 2},
+    "camera": {"sensor": {"mosaic_pitch": "binned"}},
 }
 
 

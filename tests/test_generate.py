@@ -58,9 +58,9 @@ def test_dataset_layout_and_contents(reference: Path) -> None:
     im0 = read_png(s / "im0.png")
     assert im0.dtype == np.uint8 and im0.shape == (60, 96, 3)
     raw = read_png(s / "raw0.png")
-    b = json.loads((s / "meta.json").read_text())["cameras"][0]["sensor"]["mosaic"]["native_factor"]
-    assert b == 20  # the native sensor's mosaic: 1920x1200 at 5.86 µm, a 20 x 20 bin per image pixel at 0.05
-    assert raw.dtype == np.uint16 and raw.shape == (60 * b, 96 * b) and raw.max() <= 4095
+    mosaic = json.loads((s / "meta.json").read_text())["cameras"][0]["sensor"]["mosaic"]
+    assert mosaic["pitch"] == "binned" and mosaic["native_factor"] == 1  # TINY_RENDER's big-pixel sensor
+    assert raw.dtype == np.uint16 and raw.shape == (60, 96) and raw.max() <= 4095
     disp = read_pfm(s / "disp0.pfm")
     assert disp.dtype == np.float32 and disp.shape == (60, 96)
     finite = np.isfinite(disp)

@@ -154,7 +154,7 @@ def develop_camera(
         lens = functools.partial(_at_native_pitch, lens=lens, factor=b, method=setup.sensor.native_upsample)
     raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr / b**2, lens, primaries, gains,
                                setup.exposure_quantum_s)
-    s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch if b > 1 else "native", "native_factor": b,
+    s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch, "native_factor": b,
                         "pixel_pitch_um": setup.camera.pixel_pitch_um / b, "raw_shape": list(raw.shape),
                         "native_upsample": setup.sensor.native_upsample if b > 1 else None}
     if gains is not None:
