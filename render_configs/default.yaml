@@ -32,6 +32,10 @@ rig:
     power_w: [0.35, 0.45, 0.3]
     # spectra/ table with columns spd_r, spd_g, spd_b
     spds: projector_led_approx
+    # bits per primary of the displayed drive: the pattern (after pattern.precompensate) is shown
+    # at the levels round(p (2^b - 1)) / (2^b - 1), as a projector shows its 8-bit input (HDMI: 8
+    # bits per channel); null: a continuous drive (round two)
+    bit_depth: 8
     # drive -> light of each primary: model linear|gamma|lut, contrast_ratio (black level),
     # per-primary gain (synth.rig.projector)
     response:
@@ -48,11 +52,15 @@ rig:
       contrast_ratio: 1000.0
       # per-primary gain of the light (applied after rendering: sweepable)
       gain: [1.0, 1.0, 1.0]
-    # the DLP colour sequence: model continuous|dlp, frame_rate_hz, cycles_per_frame, segments,
-    # start_phase (synth.rig.projector)
+    # the DLP colour sequence: model continuous|dlp|dlp_bitplane, frame_rate_hz, cycles_per_frame,
+    # segments, start_phase, bitplanes, bitplane_order (synth.rig.projector; after the render
+    # except dlp_bitplane, which is rendered per sample)
     sequence:
-      # a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always on, no time multiplexing)
-      # or 'dlp' (colour segments in turn)
+      # a key of PROJECTOR_SEQUENCES: 'continuous' (all primaries always on, no time
+      # multiplexing), 'dlp' (colour segments in turn: a gain per primary, after the render) or
+      # 'dlp_bitplane' (each segment shows its primary's level as binary-weighted bit-planes: an
+      # exposure that cuts a segment sees a level-dependent error; rendered per sample, needs a
+      # fixed exposure)
       model: dlp
       # input frame rate
       frame_rate_hz: 60.0
@@ -63,6 +71,12 @@ rig:
       segments: [[R, 0.32], [G, 0.4], [B, 0.28]]
       # exposure start as a fraction of the frame; None: random per sample, from the sample seed
       start_phase: null
+      # model 'dlp_bitplane': binary-weighted bit-planes per primary (the DMD's pulse-width
+      # modulation depth of the emitted light)
+      bitplanes: 8
+      # model 'dlp_bitplane': order of the bit-planes within each colour segment (msb_first: the
+      # longest plane, weight 2^(b-1)/(2^b-1) of the segment, first)
+      bitplane_order: msb_first
     # the projector lens: model pinhole|thinlens, f_number, focal_length_mm, focus_distance_m,
     # lateral_ca_ppm, distortion (synth.rig.projector)
     optics:
@@ -79,6 +93,19 @@ rig:
       # radial distortion (k1, k2) of the projected image on normalised coordinates (positive:
       # pincushion)
       distortion: [0.02, 0.0]
+      # (vertical, horizontal) shift of the projected image's centre from the lens axis, as a
+      # fraction of half the image's height / width (the projector industry's offset: 1.0 = '100
+      # %', the image's bottom edge on the axis; positive: up, right). Real DLPs sit at 100-120 %
+      # vertical (TI pico designs, the XGIMI class), which, untilted, lights only the upper half
+      # of the rig's views: the rig's projector has no tilt, so the default 0 stands for a
+      # projector aimed at the views (labelled choice, not a measurement); shifts are rounded to
+      # whole projector pixels
+      lens_offset: [0.0, 0.0]
+      # relative illumination cos^n(θ) of the projected image (θ from the lens axis; 4: the
+      # natural cos⁴ law). thinlens default 2: 0.81 at the corner of the default image, inside the
+      # 75-90 % ANSI uniformity of small DLP datasheets (projection lenses beat cos⁴, 0.66 there,
+      # by design); an approximation, not a measurement
+      falloff_exponent: 2.0
       # how the thin lens's defocus is rendered: 'prefiltered' (the pattern blurred by the circle
       # of confusion at each point's distance, from a stack of disc-blurred patterns blended
       # between levels 0.25 projector px apart: no Monte Carlo noise) or 'aperture' (a random
@@ -267,19 +294,46 @@ camera:
     # Exposure (integration) time, s: the fixed one, or the cap of auto exposure (the default: 50
     # ms at most).
     exposure_s: 0.05
-    # Choose the exposure per frame from the linear passes, as a camera's auto exposure does: the
-    # auto_exposure_percentile of the mean electrons lands at auto_exposure_target x saturation_e,
-    # capped at exposure_s. Deterministic in the passes, so sweeps reproduce it.
+    # Choose the exposure per frame from the linear passes, as a camera's auto exposure does, by
+    # the auto_exposure_metering rule over the metering region (the projector-lit pixels, the GT
+    # lit mask, where the caller gives it; else the frame), capped at exposure_s (then the gain
+    # rises up to auto_gain_max). Deterministic in the passes, so sweeps reproduce it.
     auto_exposure: true
-    # Percentile of the pixel signal that is metered.
+    # Metering rule, a key of METERING_RULES: 'lit_median' (the median raw pixel of the metering
+    # region at auto_exposure_target of full scale, shortened so that at most
+    # auto_exposure_max_saturated of the region reaches full scale: a mid-level target with a
+    # highlight limit, as a machine-vision camera's 'target brightness' with a highlight priority)
+    # or 'percentile' (the auto_exposure_percentile of the region's R, G, B signal at
+    # auto_exposure_target: the earlier rule, 99th percentile at 0.8).
+    auto_exposure_metering: lit_median
+    # Percentile of the pixel signal that the 'percentile' rule meters.
     auto_exposure_percentile: 99.0
-    # Metered signal as a fraction of saturation_e.
-    auto_exposure_target: 0.8
-    # Anti-flicker: round the metered exposure down to a whole number (at least one) of the
-    # projector's colour cycles or frames (rig.projector.sequence), so that a DLP colour sequence
-    # delivers every primary in full; 'free': any exposure (the sequence then unbalances the
-    # primaries). Fixed exposures (auto_exposure off) are used as given.
+    # Metered statistic as a fraction of the full scale (the median for 'lit_median', the
+    # percentile for 'percentile').
+    auto_exposure_target: 0.45
+    # 'lit_median': the largest fraction of the metering region whose mean signal may reach full
+    # scale (the highlight limit; shot noise adds a little).
+    auto_exposure_max_saturated: 0.01
+    # Auto gain: when the metered exposure exceeds the cap exposure_s, the analogue gain rises up
+    # to this factor (4 = 12 dB, the default; the acA1920-40gc allows 24 dB) so that the metered
+    # level is reached at the cap, as a machine-vision camera's gain auto after its exposure auto;
+    # the ADC range then clips at full scale / gain (the gain_dn_per_e recorded in meta.json is
+    # the raised one; gain_factor in auto_exposure). 1 = no auto gain. At the native-pitch mosaic
+    # a native pixel collects 1/9 of a 1/3-scale bin's light, and the 50 ms cap leaves dark scenes
+    # short of the target without it.
+    auto_gain_max: 4.0
+    # Anti-flicker: round the metered exposure down to a whole number of the projector's colour
+    # cycles or frames (rig.projector.sequence), never fewer than one, so that a DLP colour
+    # sequence delivers every primary in full; where one quantum is longer than the metered
+    # exposure, the projector's LEDs are dimmed (a drive-independent scale of the emitted light,
+    # common to both cameras; recorded as projector_led_scale) down to auto_exposure_led_min.
+    # 'free': any exposure (the sequence then unbalances the primaries; an exposure under one
+    # colour cycle is flagged in meta.json). Fixed exposures (auto_exposure off) are used as
+    # given.
     auto_exposure_sync: projector_cycle
+    # Lowest LED current (relative light of the projector) that the synchronised auto exposure may
+    # set; below it one quantum overexposes and is recorded as such.
+    auto_exposure_led_min: 0.01
     # Scale of the projector pass (projector power relative to render).
     projector_gain: 1.0
     # Scale of the ambient pass (ambient level relative to render).

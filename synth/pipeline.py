@@ -32,7 +32,7 @@ from synth.render.ground_truth import GroundTruthCheck, check_left_disparity
 from synth.render.passes import RenderedSample, render_sample
 from synth.rig.geometry import StereoRig, build_rig
 from synth.rig.pattern import Pattern, make_pattern
-from synth.scene.config import SceneRig
+from synth.scene.config import SceneRig, projector_mean_emission
 from synth.scene.spec import SceneSpec
 
 __all__ = ["GenerationContext", "camera_setups", "context_for", "render_and_develop"]
@@ -85,6 +85,10 @@ class GenerationContext:
         grid = np.asarray(WAVELENGTH_GRID_NM)
         if not (np.array_equal(qe.wavelength_nm, grid) and np.array_equal(spd.wavelength_nm, grid)):
             raise ConfigError("rig.camera_qe / rig.projector.spds must lie on the 5 nm grid 360..830 nm")
+        if cfg.rig.projector.sequence.renders_bitplanes:
+            _check_bitplane_exposure(cfg)
+        if any(cfg.rig.projector.optics.lens_offset):
+            _check_projector_lights_the_views(cfg, rig)
         return cls(cfg, rig, pattern, SpectralInputs(grid, np.asarray(qe.values), np.asarray(spd.values)))
 
     @property
@@ -131,13 +135,67 @@ class GenerationContext:
     @functools.cached_property
     def projector_image(self) -> np.ndarray:
         """What the projector emits per primary, relative to its full white, float32 [H, W, 3]:
-        the response curve and black level applied to the pattern's drive
-        (:func:`synth.rig.projector.drive_to_emission`; the pattern itself for the linear model).
+        the pattern's drive shown at ``rig.projector.bit_depth``, then the response curve and black
+        level (:func:`synth.rig.projector.displayed_emission`; the pattern itself for the linear
+        model with a continuous drive).
         The rendered passes carry this light; the per-primary gains and the colour sequence scale
         the passes afterwards."""
+        from synth.rig.projector import displayed_emission
+
+        return displayed_emission(self.pattern.rgb, self.cfg.rig.projector)
+
+    def sample_projector_image(self, sample_seed: int) -> np.ndarray:
+        """The emitted image the projector pass of one sample renders: :attr:`projector_image`,
+        except for the sequence model ``dlp_bitplane``, where each pixel carries the light its
+        bit-planes send during this sample's exposure (the fixed ``camera.sensor.exposure_s``,
+        from the sample's start phase: :func:`synth.rig.projector.bitplane_emission`)."""
+        seq = self.cfg.rig.projector.sequence
+        if not seq.renders_bitplanes:
+            return self.projector_image
+        from synth.camera.pipeline import sequence_start_phase
+        from synth.rig.projector import bitplane_emission
+
+        black = self.cfg.rig.projector.response.black_level
+        return bitplane_emission(self.bitplane_levels, seq, black, self.cfg.camera.sensors()[0].exposure_s,
+                                 sequence_start_phase(sample_seed, seq))
+
+    @functools.cached_property
+    def bitplane_levels(self) -> np.ndarray:
+        """The DMD level of each pixel and primary (``dlp_bitplane``), from the displayed light."""
+        from synth.rig.projector import emission_to_bitplane_level
+
+        b = self.cfg.rig.projector.response.black_level
+        return emission_to_bitplane_level((self.projector_image.astype(np.float64) - b) / (1.0 - b),
+                                          self.cfg.rig.projector.sequence)
+
+    @functools.cached_property
+    def quantisation_phase_error_rad(self) -> float | None:
+        """The closed-form RMS phase error the displayed drive's bit depth adds
+        (:func:`synth.rig.projector.quantisation_phase_error_rad`; None for a continuous drive)."""
+        from synth.rig.projector import quantisation_phase_error_rad
+
+        bits = self.cfg.rig.projector.bit_depth
+        if bits is None:
+            return None
+        p = self.cfg.pattern
+        return quantisation_phase_error_rad(bits, self.cfg.rig.projector.response, p.a, p.b, p.precompensate)
+
+    @functools.cached_property
+    def quantisation_phase_error_pattern_rad(self) -> float | None:
+        """The RMS phase error the bit depth adds on this pattern's own pixels: the three-step phase
+        of the emitted image at ``rig.projector.bit_depth`` minus that of the continuous drive
+        (the pattern's phases are a finite set, e.g. 16 for the default fringe permutation, so this
+        differs from the uniform-error closed form :attr:`quantisation_phase_error_rad`)."""
+        from synth.camera.ppn import rgb_to_wrapped_phase
         from synth.rig.projector import drive_to_emission
 
-        return drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+        if self.cfg.rig.projector.bit_depth is None:
+            return None
+        cont = drive_to_emission(self.pattern.rgb, self.cfg.rig.projector.response)
+        d = (rgb_to_wrapped_phase(self.projector_image.astype(np.float64))
+             - rgb_to_wrapped_phase(np.asarray(cont, dtype=np.float64)))
+        d = np.angle(np.exp(1j * np.asarray(d, dtype=np.float64)))
+        return float(np.sqrt(np.mean(d * d)))
 
     def camera_setups(self) -> tuple[CameraSetup, CameraSetup]:
         return camera_setups(self.cfg, self.rig)
@@ -146,8 +204,43 @@ class GenerationContext:
     def scene_rig(self) -> SceneRig:
         """The scene sampler's view of this rig and pattern (:class:`synth.scene.config.SceneRig`):
         ``sample_scene(ctx.cfg.scene, seed, ctx.scene_rig)``."""
-        return SceneRig.from_rig(self.rig, tuple(self.pattern.rgb.mean(axis=(0, 1))), self.cfg.rig.camera_qe,
-                                 self.cfg.rig.projector.spds)
+        return SceneRig.from_rig(self.rig, projector_mean_emission(self.projector_image,
+                                                                   self.rig.projector.centre_relative_illumination()),
+                                 self.cfg.rig.camera_qe, self.cfg.rig.projector.spds)
+
+
+def _check_bitplane_exposure(cfg: GenerateConfig) -> None:
+    """``dlp_bitplane`` renders the light of one exposure window, so the exposure must be known
+    before the render: fixed (no auto exposure) and the same for both cameras (triggered
+    together), and long enough to hold a whole bit-plane."""
+    from synth.rig.projector import bitplane_exposure
+
+    sensors = cfg.camera.sensors()
+    if any(s.auto_exposure for s in sensors):
+        raise ConfigError("rig.projector.sequence.model: dlp_bitplane renders one exposure's bit-planes and needs a "
+                          "fixed exposure: set camera.sensor.auto_exposure: false (and camera.sensor.exposure_s)")
+    if sensors[0].exposure_s != sensors[1].exposure_s:
+        raise ConfigError(f"rig.projector.sequence.model: dlp_bitplane needs one exposure for both cameras, got "
+                          f"camera.sensor.exposure_s {sensors[0].exposure_s} and {sensors[1].exposure_s} (right)")
+    bitplane_exposure(cfg.rig.projector.sequence, sensors[0].exposure_s, 0.0)
+
+
+def _check_projector_lights_the_views(cfg: GenerateConfig, rig: StereoRig) -> None:
+    """A lens offset moves the projected image; refuse one that leaves no part of the left
+    camera's view lit anywhere in the working range (``scene.z_range_m``)."""
+    p, cam = rig.projector, rig.left
+    cx, cy = p.principal_point_px
+    for z in cfg.scene.z_range_m:
+        # the image's and the view's rectangles on the plane at depth z (rig frame)
+        px0, px1 = (p.centre_m[0] + z * (u - cx) / p.fx_px for u in (-0.5, p.width_px - 0.5))
+        py0, py1 = (p.centre_m[1] + z * (v - cy) / p.fx_px for v in (-0.5, p.height_px - 0.5))
+        vx0, vx1 = (z * (u - cam.cx_px) / cam.fx_px for u in (-0.5, cam.width_px - 0.5))
+        vy0, vy1 = (z * (v - cam.cy_px) / cam.fy_px for v in (-0.5, cam.height_px - 0.5))
+        if min(px1, vx1) > max(px0, vx0) and min(py1, vy1) > max(py0, vy0):
+            return
+    raise ConfigError(f"rig.projector.optics.lens_offset: {list(cfg.rig.projector.optics.lens_offset)} moves the "
+                      f"projected image out of the left camera's view at every depth of scene.z_range_m "
+                      f"{list(cfg.scene.z_range_m)}: nothing would be lit")
 
 
 _CONTEXTS: dict[str, GenerationContext] = {}
@@ -169,7 +262,7 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
                        ) -> tuple[RenderedSample, GroundTruthCheck, tuple[CameraImages, CameraImages]]:
     """Render a spec and develop its images; the GT check is returned (``require_passed`` of
     :mod:`synth.render.ground_truth` refuses a failed one)."""
-    rendered = render_sample(spec, ctx.rig, ctx.projector_image, ctx.spectra, ctx.cfg.render, seed,
+    rendered = render_sample(spec, ctx.rig, ctx.sample_projector_image(seed), ctx.spectra, ctx.cfg.render, seed,
                              lenses=ctx.cfg.camera.lenses())
     check = check_left_disparity(ctx.rig, rendered.gt[0], ctx.cfg.render.gt_tolerance_px, rendered.gt[1])
     t0 = time.perf_counter()
@@ -183,7 +276,7 @@ def render_and_develop(ctx: GenerationContext, spec: SceneSpec, seed: int
     illum = resolve_illuminant(ctx.cfg.camera.wb_illuminant, spec.ambient.illuminant, ctx.projector_white)
     images = develop_pair((proj[0].total, proj[1].total), (amb[0].total, amb[1].total), ctx.camera_setups(),
                           ctx.cfg.ppn, illum, seed, (proj[0].primaries, proj[1].primaries),
-                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m))
+                          (rendered.gt[0].depth_m, rendered.gt[1].depth_m), (rendered.gt[0].lit, rendered.gt[1].lit))
     rendered.timing_s["camera_pipeline_s"] = time.perf_counter() - t0
     return rendered, check, images
 

@@ -193,9 +193,13 @@ def test_projector_image_is_the_emission_of_the_pattern():
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp]))
     drive = ctx.pattern.rgb.astype(np.float64)
     b = 1.0 / 80.0
-    ref = b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8])
+    shown = np.round(drive * 255.0) / 255.0  # the default 8-bit drive (rig.projector.bit_depth)
+    ref = b + (1 - b) * shown ** np.array([2.4, 2.0, 1.8])
     np.testing.assert_allclose(ctx.projector_image, ref, atol=2e-6)  # float32 image: measured 3e-8
-    pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true"]))
+    cont = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "rig.projector.bit_depth=null"]))
+    np.testing.assert_allclose(cont.projector_image, b + (1 - b) * drive ** np.array([2.4, 2.0, 1.8]), atol=2e-6)
+    pre = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", resp, "pattern.precompensate=true",
+                                                     "rig.projector.bit_depth=null"]))
     np.testing.assert_allclose(pre.projector_image, b + (1 - b) * drive, atol=2e-6)
 
 
@@ -257,6 +261,7 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
     sensor = quiet_sensor(exposure_s=t, projector_gain=0.8, ambient_level=1.5)
     if case == "auto_exposure":
         sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync="free",
+                              auto_exposure_metering="percentile", auto_exposure_target=0.8,
                               projector_gain=0.8, ambient_level=1.5)
     setup = dataclasses.replace(setup, optics=pinhole(), sensor=sensor, isp=plain_isp())
     if case == "no_sequence":  # a library caller's set-up without a colour sequence: the gains alone
@@ -291,24 +296,28 @@ def test_raw_is_the_sum_of_the_primaries_times_device_gain_and_sequence_share(ca
         assert np.abs(share - 1).max() > 0.05  # the sequence matters in these cases
 
 
-@pytest.mark.parametrize("sync, metered_quanta, expected_quanta", [
-    ("projector_cycle", 2.6, 2),  # rounded down to whole colour cycles: every primary in full
-    ("projector_frame", 1.7, 1),  # whole frames
-    ("projector_cycle", 0.9, 1),  # up to one cycle: the metered percentile stays within the well
-    ("projector_cycle", 0.5, None),  # too short to synchronise: as metered, the sequence unbalances
-    ("free", 2.6, None),
+@pytest.mark.parametrize("sync, metered_quanta, expected_quanta, expected_led", [
+    ("projector_cycle", 2.6, 2, 1.0),  # rounded down to whole colour cycles: every primary in full
+    ("projector_frame", 1.7, 1, 1.0),  # whole frames
+    ("projector_cycle", 0.9, 1, 0.9),  # under one cycle: one cycle, the LEDs dimmed to 0.9
+    ("projector_cycle", 0.5, 1, 0.5),  # ... and to 0.5: never shorter than one cycle
+    ("free", 2.6, None, 1.0),
+    ("free", 0.5, None, 1.0),  # free-running: as metered, the sequence unbalances, flagged
 ])
-def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta):
-    """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (the 99th percentile of
-    the average light at 0.8 of the well) becomes n quanta, n = floor(t_m / q) (or 1 while
-    t_m >= 0.8 q), q a colour cycle or a frame of the projector; the raw DN then carries each
-    primary's share at that exposure (1 for whole cycles)."""
+def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_quanta, expected_quanta, expected_led):
+    """Auto exposure with ``auto_exposure_sync``: the metered exposure t_m (here the 99th
+    percentile of the average light at 0.8 of the well) becomes n >= 1 quanta, n = floor(t_m / q),
+    q a colour cycle or a frame of the projector; where t_m < q the projector's LEDs are dimmed to
+    s = t_m / q (the percentile of s·P is linear in s, no ambient), so one quantum meters exactly;
+    the raw DN then carries each primary's share at that exposure (1 for whole cycles) times s.
+    A free-running exposure under one cycle stays, flagged ``below_one_cycle``."""
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05",
                                                      f"rig.projector.response.gain={list(DEVICE_GAIN)}"]))
     setup = ctx.camera_setups()[0]
     seq, cam = setup.sequence, setup.camera
     q = seq.cycle_s if sync != "projector_frame" else 1.0 / seq.frame_rate_hz
-    sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync=sync)
+    sensor = quiet_sensor(exposure_s=0.05, auto_exposure=True, auto_exposure_sync=sync,
+                          auto_exposure_metering="percentile", auto_exposure_target=0.8)
     setup = dataclasses.replace(setup, optics=pinhole(), sensor=sensor, isp=plain_isp())
     etendue = (cam.pixel_pitch_um * 1e-6) ** 2 * math.pi * 0.9 / 64.0
     t_m = metered_quanta * q
@@ -317,12 +326,17 @@ def test_anti_flicker_exposure_is_whole_quanta_of_the_sequence(sync, metered_qua
     prims = _primaries(cam, peak)
     t = t_m if expected_quanta is None else expected_quanta * q
     share = dlp_gains_reference(seq.segments, seq.frame_rate_hz, seq.cycles_per_frame, t, 0.37)
-    light = np.einsum("k,khwc->hwc", np.asarray(DEVICE_GAIN) * share, prims.astype(np.float64))
+    light = expected_led * np.einsum("k,khwc->hwc", np.asarray(DEVICE_GAIN) * share, prims.astype(np.float64))
     ref = _reference_raw(light, sensor, cam.pixel_pitch_um, 4.0, 0.9, t)
     out = develop_camera(prims.sum(axis=0), np.zeros_like(prims[0]), setup, PpnConfig(), "D65",
                          np.random.default_rng(0), prims, 0.37)
-    assert out.info["sensor"]["exposure_s_used"] == pytest.approx(t, rel=1e-6)
+    info = out.info["sensor"]
+    assert info["exposure_s_used"] == pytest.approx(t, rel=1e-6)
+    assert info["projector_led_scale"] == pytest.approx(expected_led, rel=1e-5)
     assert np.abs(out.raw_u16.astype(np.float64) - ref).max() <= 1.0
+    assert info["colour_cycle"]["below_one_cycle"] == (t < seq.cycle_s * (1 - 1e-9))
+    if sync != "free":
+        assert info["exposure_s_used"] >= q * (1 - 1e-9)
     if expected_quanta is not None and sync == "projector_cycle":
         np.testing.assert_allclose(share, 1.0, atol=1e-9)
 
@@ -573,7 +587,7 @@ def test_vignetting_follows_the_ideal_ray_of_each_distorted_pixel():
 
 @pytest.mark.parametrize("drive, illuminant", [((0.75, 0.15, 0.45), "A"), ((0.1, 0.9, 0.3), "D65"),
                                                ((0.5, 0.5, 0.05), "FL11")])
-def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant):
+def test_ambient_ratio_weights_each_primary_by_its_mean_emission(drive, illuminant):
     """constant setup: R_amb = L_env · π · ∫ S(λ) r(λ) dλ; R_proj = Σ_k P_k a_k ∫ ŝ_k r dλ / (A z²),
     r(λ) = (λ/560) Σ_c QE_c(λ) (the camera's response per joule); the drawn ratio is R_amb/R_proj."""
     from synth.scene.config import SceneRig
@@ -584,7 +598,7 @@ def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant)
     cfg = SceneSamplerConfig(ambient_setups={"constant": 1.0}, ambient_ratio_range=(ratio, ratio),
                              ambient_illuminants=[illuminant], ambient_reference_z_m=z)
     rig = SceneRig(baseline_m=0.165, tan_half_fov_x=0.47, tan_half_fov_y=0.29, projector_centre_m=(0.0825, 0.0, 0.0),
-                   projector_power_w=power, projector_image_area_1m_m2=area, pattern_mean_drive=drive, camera_qe=QE,
+                   projector_power_w=power, projector_image_area_1m_m2=area, projector_mean_emission=drive, camera_qe=QE,
                    projector_spds=SPDS)
     amb = sample_ambient(cfg, rig, np.random.default_rng(5))
     qe, spd = spectra.camera_qe(QE), spectra.projector_spds(SPDS)
@@ -597,11 +611,16 @@ def test_ambient_ratio_weights_each_primary_by_its_mean_drive(drive, illuminant)
     assert r_amb / r_proj == pytest.approx(ratio, rel=1e-6)
 
 
-def test_the_sampler_takes_each_primarys_mean_drive_from_the_pattern():
-    """A precompensated pattern for unequal gammas has a different mean drive per primary."""
+def test_the_sampler_takes_each_primarys_mean_emission_from_the_emitted_image():
+    """A precompensated pattern for unequal gammas: each primary's mean emitted light, from a numpy
+    model of the device (8-bit levels, γ_k, black level 1/1000), not the mean drive."""
+    gammas = (2.6, 2.0, 1.4)
     ctx = GenerationContext.build(load_config(None, ["rig.resolution_scale=0.05", "pattern.precompensate=true",
-                                                     "rig.projector.response={model: gamma, gamma: [2.6, 2.0, 1.4]}"]))
-    mean = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3).mean(axis=0)
-    assert np.ptp(mean) > 0.05
-    # measured 1.7e-3: the context averages the float32 pattern in float32 (sequential sums)
-    np.testing.assert_allclose(ctx.scene_rig.pattern_mean_drive, mean, rtol=3e-3)
+                                                     f"rig.projector.response={{model: gamma, gamma: {list(gammas)}}}"]))
+    drive = ctx.pattern.rgb.astype(np.float64).reshape(-1, 3)
+    shown = np.round(drive * 255.0) / 255.0
+    black = 1e-3
+    emitted = black + (1 - black) * shown ** np.asarray(gammas)
+    expected = emitted.mean(axis=0)
+    assert np.ptp(drive.mean(axis=0)) > 0.05 and np.all(np.abs(expected - drive.mean(axis=0)) > 0.05)
+    np.testing.assert_allclose(ctx.scene_rig.projector_mean_emission, expected, rtol=1e-6)

@@ -64,8 +64,8 @@ def _photon_transfer(cfg: SensorConfig, shape=(256, 256), n_levels: int = 9):
     ],
 )
 def test_photon_transfer_recovers_gain_and_dark_noise(overrides):
-    cfg = SensorConfig(
-        prnu_pct=1.0, dsnu_e=3.0, dark_current_e_per_s=0.0, serial=11, **overrides
+    cfg = SensorConfig(  # EMVA 1288 measures with the camera's auto gain off
+        prnu_pct=1.0, dsnu_e=3.0, dark_current_e_per_s=0.0, serial=11, auto_gain_max=1.0, **overrides
     )
     mu, var = _photon_transfer(cfg)
     dmu, dvar = mu[1:] - mu[0], var[1:] - var[0]
@@ -414,7 +414,8 @@ def test_simulate_raw_info_and_rng_required():
     proj = np.full((8, 8, 3), 1e17, np.float32)
     raw, info = simulate_raw(proj, None, cfg, np.random.default_rng(0), ETENDUE)
     assert raw.dtype == np.uint16 and raw.shape == (8, 8)
-    assert info["config"]["gain_dn_per_e"] == cfg.gain_dn_per_e
+    gain = info["auto_exposure"]["gain_factor"]  # auto gain: raised where the exposure reached its cap
+    assert info["config"]["gain_dn_per_e"] == pytest.approx(cfg.gain_dn_per_e * gain, rel=1e-12)
     assert info["etendue_m2_sr"] == pytest.approx(ETENDUE)
     with pytest.raises(ConfigError, match="rng"):
         simulate_raw(proj, None, cfg, None, ETENDUE)
@@ -428,7 +429,8 @@ def test_auto_exposure_meters_the_percentile_and_is_invariant_to_brightness():
     rng = np.random.default_rng(1)
     proj = (rng.random((64, 64, 3)) * 3e17).astype(np.float32)
     amb = np.full((64, 64, 3), 2e16, np.float32)
-    cfg = SensorConfig(auto_exposure=True, exposure_s=10.0, noise=False)
+    cfg = SensorConfig(auto_exposure=True, exposure_s=10.0, noise=False, auto_exposure_metering="percentile",
+                       auto_exposure_target=0.8)
     c1, info1 = auto_exposed(proj, amb, cfg, ETENDUE)
     e1 = passes_to_electrons(proj, amb, c1, ETENDUE)
     assert np.percentile(e1, 99.0) == pytest.approx(0.8 * cfg.saturation_e, rel=1e-4)

@@ -310,12 +310,16 @@ def sample_meta(ctx: GenerationContext, index: int | None, seed: int, spec: Scen
             "projector": {
                 "centre_m": rig.projector.centre_m,
                 "fov_x_deg": rig.projector.fov_x_deg,
+                "principal_point_px": list(rig.projector.principal_point_px),
                 "width_px": rig.projector.width_px,
                 "height_px": rig.projector.height_px,
                 "power_w": rig.projector.power_w,
                 "response": ctx.cfg.rig.projector.response.model_dump(mode="json"),
                 "black_level": ctx.cfg.rig.projector.response.black_level,
                 "pattern_precompensated": ctx.cfg.pattern.precompensate,
+                "bit_depth": ctx.cfg.rig.projector.bit_depth,
+                "quantisation_phase_error_rad": ctx.quantisation_phase_error_rad,
+                "quantisation_phase_error_pattern_rad": ctx.quantisation_phase_error_pattern_rad,
                 "sequence": ctx.cfg.rig.projector.sequence.model_dump(mode="json"),
                 "optics": ctx.cfg.rig.projector.optics.model_dump(mode="json"),
                 "defocus_coc_px_at_z_range": [ctx.cfg.rig.projector.optics.circle_of_confusion_px(z, rig.projector.fx_px)

@@ -186,6 +186,19 @@ def primary_partition(spectra: SpectralInputs) -> np.ndarray:
 JOINT_DUMMY_BAND_NM = (360.0, 395.0)
 
 
+def _joint_render(spectra: SpectralInputs, bands: list, rows: list, prim: list, method: str) -> RadianceRender:
+    """The one render of a joint spectral method: its primaries' ``bands`` (with their ``rows``
+    and primary indices ``prim``) plus the empty band of :data:`JOINT_DUMMY_BAND_NM`, which must
+    hold no projector light."""
+    lo, hi = JOINT_DUMMY_BAND_NM
+    wl = spectra.wavelength_nm
+    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
+    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
+        raise ValueError(f"the {method} spectral method needs {lo}-{hi} nm free of projector light")
+    bands = [*bands, dummy / _band_integral(spectra, dummy)]
+    return RadianceRender(np.stack(bands, axis=1), None, np.asarray([*rows, [0.0, 0.0, 0.0]]), (*prim, -1))
+
+
 @PROJECTOR_SPECTRAL_METHODS.register("joint")
 def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
     """One render for all primaries and channels: a 10-band film, bands (k, c) =
@@ -198,7 +211,6 @@ def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
     doubled, and the render costs a third of ``primary``'s."""
     q = qe_bands(spectra)
     own = primary_partition(spectra)
-    wl = spectra.wavelength_nm
     bands, rows, prim = [], [], []
     for k in range(3):
         shape, _ = normalised_support(spectra.projector_spd[:, k])
@@ -208,14 +220,7 @@ def _projector_joint(spectra: SpectralInputs) -> list[RadianceRender]:
             bands.append(scale * mine * q[:, c])
             rows.append([float(c == j) / scale for j in range(3)])
             prim.append(k)
-    lo, hi = JOINT_DUMMY_BAND_NM
-    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
-    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
-        raise ValueError(f"the joint spectral method needs {lo}-{hi} nm free of projector light")
-    bands.append(dummy / _band_integral(spectra, dummy))
-    rows.append([0.0, 0.0, 0.0])
-    prim.append(-1)
-    return [RadianceRender(np.stack(bands, axis=1), None, np.asarray(rows), tuple(prim))]
+    return [_joint_render(spectra, bands, rows, prim, "joint")]
 
 
 @PROJECTOR_SPECTRAL_METHODS.register("joint_factorised")
@@ -231,7 +236,6 @@ def _projector_joint_factorised(spectra: SpectralInputs) -> list[RadianceRender]
     q = qe_bands(spectra)
     qbar = q.sum(axis=1)
     own = primary_partition(spectra)
-    wl = spectra.wavelength_nm
     bands, rows, prim = [], [], []
     for k in range(3):
         shape, _ = normalised_support(spectra.projector_spd[:, k])
@@ -241,14 +245,7 @@ def _projector_joint_factorised(spectra: SpectralInputs) -> list[RadianceRender]
         bands.append(mine * qbar / denom)
         rows.append([x * denom for x in w])
         prim.append(k)
-    lo, hi = JOINT_DUMMY_BAND_NM
-    dummy = ((wl >= lo) & (wl <= hi)).astype(np.float64)
-    if np.any(spectra.projector_spd[dummy > 0] > 1e-9 * spectra.projector_spd.max()):
-        raise ValueError(f"the joint_factorised spectral method needs {lo}-{hi} nm free of projector light")
-    bands.append(dummy / _band_integral(spectra, dummy))
-    rows.append([0.0, 0.0, 0.0])
-    prim.append(-1)
-    return [RadianceRender(np.stack(bands, axis=1), None, np.asarray(rows), tuple(prim))]
+    return [_joint_render(spectra, bands, rows, prim, "joint_factorised")]
 
 
 @PROJECTOR_SPECTRAL_METHODS.register("factorised")
@@ -316,23 +313,41 @@ def projector_texture(pattern_rgb: np.ndarray, rig: StereoRig, spectra: Spectral
     step = float(wl[1] - wl[0])
     if not np.allclose(np.diff(wl), step):
         raise ValueError("projector spectra must lie on a regular wavelength grid")
-    warps = slide_warps(proj.optics, proj.width_px, proj.height_px, proj.fov_x_deg)
-    tex.configure(pattern_rgb, float(wl[0]), step, coeffs, warps, filter_mode)
+    slide = projector_slide(pattern_rgb, proj)
+    warps = slide_warps(proj.optics, slide.shape[1], slide.shape[0], proj.canvas_fov_x_deg)
+    tex.configure(slide, float(wl[0]), step, coeffs, warps, filter_mode)
     return tex
+
+
+def projector_slide(pattern_rgb: np.ndarray, proj) -> np.ndarray:
+    """What the rendered projector shows: the emitted image times the lens's fall-off
+    (:meth:`~synth.rig.geometry.Projector.relative_illumination`), placed in the frustum centred
+    on the lens axis (:attr:`~synth.rig.geometry.Projector.canvas_px`, dark outside the image),
+    so that a lens offset moves the image off the axis and the lens's distortion and lateral
+    colour act radially about the axis. Without either, the emitted image itself (bit for bit)."""
+    img = pattern_rgb
+    if proj.optics is not None and proj.optics.falloff_exponent > 0:
+        img = (np.asarray(img, dtype=np.float32) * proj.relative_illumination()[..., None]).astype(np.float32)
+    w, h, left, top = proj.canvas_px
+    if (w, h) == (proj.width_px, proj.height_px):
+        return img
+    canvas = np.zeros((h, w, 3), dtype=np.float32)
+    canvas[top:top + proj.height_px, left:left + proj.width_px] = img
+    return canvas
 
 
 def projector_dict(texture, rig: StereoRig) -> dict[str, Any]:
     """The projector emitter: Mitsuba's ``projector`` (a pinhole: same mapping as ``perspective``)
     or, with a thin-lens projector lens, ``synth_thinlens_projector`` (defocus)."""
     proj = rig.projector
-    d = {"type": "projector", "irradiance": texture, "fov": proj.fov_x_deg, "fov_axis": "x",
+    d = {"type": "projector", "irradiance": texture, "fov": proj.canvas_fov_x_deg, "fov_axis": "x",
          "to_world": cv_camera_to_world(proj.centre_m)}
     if proj.optics is not None and proj.optics.thin_lens:
         thinlens_projector_class()
         if proj.optics.defocus == "prefiltered":
             step, n = proj.optics.defocus_levels(proj.fx_px)
             texture.configure_defocus(step, n)
-        d = {"type": "synth_thinlens_projector", "irradiance": texture, "fov": proj.fov_x_deg,
+        d = {"type": "synth_thinlens_projector", "irradiance": texture, "fov": proj.canvas_fov_x_deg,
              "to_world": cv_camera_to_world(proj.centre_m), "aperture_radius": proj.optics.aperture_radius_m,
              "focus_distance": float(proj.optics.focus_distance_m), "defocus": proj.optics.defocus}
     return d
