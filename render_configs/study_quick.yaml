@@ -16,9 +16,9 @@
 #   primary only) and every pixel is as noisy as the paper's camera's. With the 12x12-binned noise
 #   instead (12x less) the renders' Monte Carlo noise was 7x the sensor noise (measured, below);
 # * spp where the noise budget needs them (synth.studies.domain_gap.noise_budget: render noise
-#   through the camera vs sensor noise, measured at 4/16 spp: 0.71 / 0.90 (image / phase) of the
-#   native-pixel noise; hence projector 16 (4x4 grid), ambient 64), direct light only, the
-#   ambient pass as one three-band render;
+#   through the camera vs sensor noise, which must stay below 0.5): at projector 16 / ambient 64
+#   spp the source measured 0.37 / 0.55 (image / phase), above the bar; hence projector 36 (6x6
+#   grid), ambient 256 (16x16); direct light only, the ambient pass as one three-band render;
 # * texture on a minority of the surfaces (p_texture 0.2): the speckle is the cue to learn;
 # * both network inputs come from the same developed 8-bit image: PPN decodes im*.png (its tone
 #   curve inverted), and its encoding carries no albedo (cos, sin, fringe visibility).
@@ -32,8 +32,8 @@ pattern:
   cell_px: 28
   precompensate: true
 render:
-  projector_spp: 16
-  ambient_spp: 64
+  projector_spp: 36
+  ambient_spp: 256
   projector_max_depth: 2
   ambient_max_depth: 2
   ambient_spectral: joint

@@ -72,7 +72,11 @@ class StudyConfig:
         metal fractions, texture scale, depth range) and of its render settings.
     ablation_render
         Render overrides of the ablation's scenes (on top of ``target_scene``): the samples per
-        pixel that keep the render noise below half the sensor noise at every strength.
+        pixel that keep the render noise below half the sensor noise at every strength (the
+        scenes are rendered at the largest ambient ratio, 0.5: at projector 16 / ambient 144 spp
+        the render / sensor noise there was 1.18 / 0.71 (image / phase); at 36 / 1024 spp it is
+        0.38 / 0.38, and 0.37 / 0.29 with the edge-aware demosaic, over the first 2 scenes).
+        The SceneFlow analogue's ambient 256 spp likewise (0.69 / 0.83 at 64 spp).
     target_factors, target_extra
         The target's devices: factor -> strength (:data:`~synth.studies.domain_gap.factors.FACTORS`;
         a render factor selects the target's render) plus extra sweep keys.
@@ -110,14 +114,14 @@ class StudyConfig:
         "scene.layout": "table", "scene.z_range_m": [0.6, 1.3], "scene.wall_z_m": [1.35, 1.6],
         "scene.min_objects": 5, "scene.max_objects": 10, "scene.p_texture": 1.0,
         "scene.texture_period_m": [0.01, 0.06], "scene.p_conductor": 0.05,
-        "render.projector_spp": 4, "render.ambient_spp": 64})
+        "render.projector_spp": 4, "render.ambient_spp": 256})
     sceneflow_develop: dict[str, Any] = field(default_factory=lambda: {"projector.gain": 0.0})
     target_scene: dict[str, Any] = field(default_factory=lambda: {
         "scene.ambient_ratio_range": [0.2, 1.0], "scene.ambient_illuminants": ["A", "FL2", "FL11", "LED-RGB1"],
         "scene.p_dark": 0.3, "scene.p_bright": 0.2, "scene.p_conductor": 0.3, "scene.p_texture": 0.5,
         "scene.texture_period_m": [0.005, 0.03], "scene.z_range_m": [0.45, 1.1], "scene.wall_z_m": [1.15, 1.4],
         "render.ambient_spp": 144})
-    ablation_render: dict[str, Any] = field(default_factory=lambda: {"render.projector_spp": 16, "render.ambient_spp": 144})
+    ablation_render: dict[str, Any] = field(default_factory=lambda: {"render.projector_spp": 36, "render.ambient_spp": 1024})
     target_factors: dict[str, float] = field(default_factory=lambda: {
         "projector_gamma": 2.2, "defocus": 1.0, "chromatic_aberration": 0.6, "dlp_imbalance": 2.0,
         "rectification": 0.6, "isp_rendering": 2.0, "crosstalk": 0.2, "white_balance": 1.0, "noise": 2.0})
