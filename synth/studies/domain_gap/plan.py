@@ -46,7 +46,7 @@ def _quick_factors() -> dict[str, tuple[float, ...]]:
         "chromatic_aberration": (0.0, 0.3, 0.6, 1.2),
         "projector_gamma": (1.0, 2.2),
         "dlp_imbalance": (0.0, 2.0, 4.0),
-        "rectification": (0.0, 0.3, 0.6, 3.0),
+        "rectification": (0.0, 0.3, 0.6, 3.0, 8.0),
         "noise": (1.0, 2.0, 4.0),
     }
 
@@ -86,7 +86,10 @@ class StudyConfig:
         The ambient ratio at which the ablation's other factors are applied; the ablation's
         scenes are rendered at the ambient factor's largest strength and scaled down to it.
     positive_control
-        (factor, strength) of known large effect whose harm the tests must resolve.
+        (factor, strength) of known large effect whose harm the tests must resolve. Quick:
+        rectification 8 px, two rows of the small network's 1/4-resolution features and 2.6
+        speckle cells (at 3 px, one cell, SGBM's EPE rises by 9 px but the networks', which
+        compare features 4 px apart, by 0.0-0.1 px: 10 ablation scenes, seed 0).
     seeds, train_fraction
         Replicates of every run: replicate k trains with seed ``seeds[k]`` on its own random
         ``train_fraction`` of the training split (drawn from the seed).
@@ -128,7 +131,7 @@ class StudyConfig:
     target_extra: dict[str, Any] = field(default_factory=dict)
     factors: dict[str, tuple[float, ...]] = field(default_factory=_quick_factors)
     ablation_ambient_ratio: float = 0.1
-    positive_control: tuple[str, float] = ("rectification", 3.0)
+    positive_control: tuple[str, float] = ("rectification", 8.0)
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     train_fraction: float = 0.8
     steps: int = 600

@@ -163,7 +163,8 @@ def write_report(result: dict[str, Any], out: Path) -> Path:
     pc = a["positive_control"]
     L += ["## Positive control", "",
           f"{FACTORS[pc['factor']].label} at {pc['strength']:g} {FACTORS[pc['factor']].unit}: a factor whose harm is known "
-          f"(a vertical misalignment of one speckle cell and more decorrelates the rows the matcher compares). It must "
+          f"(a vertical misalignment of several speckle cells and of more than one row of the network's 1/4-resolution "
+          f"features decorrelates the rows the matchers compare). It must "
           f"come out resolved as harmful for both ablation networks: **{'resolved' if pc['resolved'] else 'NOT resolved'}**.", ""]
     for lab, v in pc["nets"].items():
         L.append(f"- {lab}: Δ EPE {ci_text(v, 3)} px, p(harm) {fmt_p(v['p_harm'])}, MDE {v['mde']:.3f} px")
