@@ -18,7 +18,8 @@
 # * spp where the noise budget needs them (synth.studies.domain_gap.noise_budget: render noise
 #   through the camera vs sensor noise, which must stay below 0.5): at projector 16 / ambient 64
 #   spp the source measured 0.37 / 0.55 (image / phase), above the bar; hence projector 36 (6x6
-#   grid), ambient 256 (16x16); direct light only, the ambient pass as one three-band render;
+#   grid), ambient 256 (16x16): 0.22 / 0.40; direct light only, the ambient pass as one
+#   three-band render;
 # * texture on a minority of the surfaces (p_texture 0.2): the speckle is the cue to learn;
 # * both network inputs come from the same developed 8-bit image: PPN decodes im*.png (its tone
 #   curve inverted), and its encoding carries no albedo (cos, sin, fringe visibility).

@@ -250,10 +250,14 @@ def test_config_checks(tmp_path):
 
 def tiny(workers: int) -> StudyConfig:
     return StudyConfig(
-        generate_overrides=("rig.resolution_scale=0.05", "pattern.cell_px=40"), num_source=5, num_sceneflow=5,
+        generate_overrides=("rig.resolution_scale=0.05", "pattern.cell_px=40", "render.projector_spp=4",
+                            "render.ambient_spp=16"), num_source=5, num_sceneflow=5,
         num_target=2, seeds=(0, 1), steps=2, train_fraction=0.67,
         factors={"ambient": (0.0, 0.1, 0.5), "projector_gamma": (1.0, 2.2), "rectification": (0.0, 2.0)},
         positive_control=("rectification", 2.0), tests=StatsSettings(draws=200), noise_scenes=1, workers=workers,
+        # the quick mode's samples per pixel are sized for its noise budget; a tiny study needs few
+        sceneflow_scene={**StudyConfig().sceneflow_scene, "render.ambient_spp": 16},
+        ablation_render={"render.projector_spp": 4, "render.ambient_spp": 16},
         train={"crop_hw": (32, 64), "batch": 1, "lr": 1e-3, "loss": "l1",
                "model_kwargs": {"refine": "warp", "full_res_regression": True}})
 

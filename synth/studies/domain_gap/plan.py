@@ -76,7 +76,8 @@ class StudyConfig:
         scenes are rendered at the largest ambient ratio, 0.5: at projector 16 / ambient 144 spp
         the render / sensor noise there was 1.18 / 0.71 (image / phase); at 36 / 1024 spp it is
         0.38 / 0.38, and 0.37 / 0.29 with the edge-aware demosaic, over the first 2 scenes).
-        The SceneFlow analogue's ambient 256 spp likewise (0.69 / 0.83 at 64 spp).
+        The SceneFlow analogue's ambient 576 spp likewise (0.69 / 0.83 at 64 spp, 0.36 / 0.52 at
+        256, 0.27 / 0.49 at 576); the source's 36 / 256 in ``study_quick.yaml`` (0.22 / 0.40).
     target_factors, target_extra
         The target's devices: factor -> strength (:data:`~synth.studies.domain_gap.factors.FACTORS`;
         a render factor selects the target's render) plus extra sweep keys.
@@ -117,7 +118,7 @@ class StudyConfig:
         "scene.layout": "table", "scene.z_range_m": [0.6, 1.3], "scene.wall_z_m": [1.35, 1.6],
         "scene.min_objects": 5, "scene.max_objects": 10, "scene.p_texture": 1.0,
         "scene.texture_period_m": [0.01, 0.06], "scene.p_conductor": 0.05,
-        "render.projector_spp": 4, "render.ambient_spp": 256})
+        "render.projector_spp": 4, "render.ambient_spp": 576})
     sceneflow_develop: dict[str, Any] = field(default_factory=lambda: {"projector.gain": 0.0})
     target_scene: dict[str, Any] = field(default_factory=lambda: {
         "scene.ambient_ratio_range": [0.2, 1.0], "scene.ambient_illuminants": ["A", "FL2", "FL11", "LED-RGB1"],
