@@ -195,9 +195,9 @@ class StudyConfig:
 
 
 #: Presets of ``synth study --mode``. quick: this 2-core CPU machine, meant for <= 30 min, but
-#: with the samples per pixel of the noise budget it costs about 5,000 CPU s (estimated from the
+#: with the samples per pixel of the noise budget it costs about 5,200 CPU s (estimated from the
 #: measured cost of one sample: source 11 CPU s, ablation 27; one training step 0.16 CPU s):
-#: about 44 min on 2 quiet cores (32 min at 3 seeds x 300 steps); gpu: one GPU, <= 15 min by
+#: about 45 min on 2 quiet cores (34 min at 3 seeds x 300 steps); gpu: one GPU, <= 15 min by
 #: design (not measured: no GPU was lent); full: a GPU node, the paper's scale.
 STUDY_MODES: dict[str, StudyConfig] = {
     "quick": StudyConfig(),
