@@ -46,7 +46,7 @@ def _quick_factors() -> dict[str, tuple[float, ...]]:
         "chromatic_aberration": (0.0, 0.3, 0.6, 1.2),
         "projector_gamma": (1.0, 2.2),
         "dlp_imbalance": (0.0, 2.0, 4.0),
-        "rectification": (0.0, 0.3, 0.6, 3.0),
+        "rectification": (0.0, 0.3, 0.6, 3.0, 8.0),
         "noise": (1.0, 2.0, 4.0),
     }
 
@@ -72,7 +72,12 @@ class StudyConfig:
         metal fractions, texture scale, depth range) and of its render settings.
     ablation_render
         Render overrides of the ablation's scenes (on top of ``target_scene``): the samples per
-        pixel that keep the render noise below half the sensor noise at every strength.
+        pixel that keep the render noise below half the sensor noise at every strength (the
+        scenes are rendered at the largest ambient ratio, 0.5: at projector 16 / ambient 144 spp
+        the render / sensor noise there was 1.18 / 0.71 (image / phase); at 36 / 1024 spp it is
+        0.38 / 0.38, and 0.37 / 0.29 with the edge-aware demosaic, over the first 2 scenes).
+        The SceneFlow analogue's ambient 576 spp likewise (0.69 / 0.83 at 64 spp, 0.36 / 0.52 at
+        256, 0.27 / 0.49 at 576); the source's 36 / 256 in ``study_quick.yaml`` (0.22 / 0.40).
     target_factors, target_extra
         The target's devices: factor -> strength (:data:`~synth.studies.domain_gap.factors.FACTORS`;
         a render factor selects the target's render) plus extra sweep keys.
@@ -82,7 +87,10 @@ class StudyConfig:
         The ambient ratio at which the ablation's other factors are applied; the ablation's
         scenes are rendered at the ambient factor's largest strength and scaled down to it.
     positive_control
-        (factor, strength) of known large effect whose harm the tests must resolve.
+        (factor, strength) of known large effect whose harm the tests must resolve. Quick:
+        rectification 8 px, two rows of the small network's 1/4-resolution features and 2.6
+        speckle cells (at 3 px, one cell, SGBM's EPE rises by 9 px but the networks', which
+        compare features 4 px apart, by 0.0-0.1 px: 10 ablation scenes, seed 0).
     seeds, train_fraction
         Replicates of every run: replicate k trains with seed ``seeds[k]`` on its own random
         ``train_fraction`` of the training split (drawn from the seed).
@@ -110,21 +118,21 @@ class StudyConfig:
         "scene.layout": "table", "scene.z_range_m": [0.6, 1.3], "scene.wall_z_m": [1.35, 1.6],
         "scene.min_objects": 5, "scene.max_objects": 10, "scene.p_texture": 1.0,
         "scene.texture_period_m": [0.01, 0.06], "scene.p_conductor": 0.05,
-        "render.projector_spp": 4, "render.ambient_spp": 64})
+        "render.projector_spp": 4, "render.ambient_spp": 576})
     sceneflow_develop: dict[str, Any] = field(default_factory=lambda: {"projector.gain": 0.0})
     target_scene: dict[str, Any] = field(default_factory=lambda: {
         "scene.ambient_ratio_range": [0.2, 1.0], "scene.ambient_illuminants": ["A", "FL2", "FL11", "LED-RGB1"],
         "scene.p_dark": 0.3, "scene.p_bright": 0.2, "scene.p_conductor": 0.3, "scene.p_texture": 0.5,
         "scene.texture_period_m": [0.005, 0.03], "scene.z_range_m": [0.45, 1.1], "scene.wall_z_m": [1.15, 1.4],
         "render.ambient_spp": 144})
-    ablation_render: dict[str, Any] = field(default_factory=lambda: {"render.projector_spp": 16, "render.ambient_spp": 144})
+    ablation_render: dict[str, Any] = field(default_factory=lambda: {"render.projector_spp": 36, "render.ambient_spp": 1024})
     target_factors: dict[str, float] = field(default_factory=lambda: {
         "projector_gamma": 2.2, "defocus": 1.0, "chromatic_aberration": 0.6, "dlp_imbalance": 2.0,
         "rectification": 0.6, "isp_rendering": 2.0, "crosstalk": 0.2, "white_balance": 1.0, "noise": 2.0})
     target_extra: dict[str, Any] = field(default_factory=dict)
     factors: dict[str, tuple[float, ...]] = field(default_factory=_quick_factors)
     ablation_ambient_ratio: float = 0.1
-    positive_control: tuple[str, float] = ("rectification", 3.0)
+    positive_control: tuple[str, float] = ("rectification", 8.0)
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     train_fraction: float = 0.8
     steps: int = 600
@@ -186,8 +194,11 @@ class StudyConfig:
         return max(amb) if amb else self.ablation_ambient_ratio
 
 
-#: Presets of ``synth study --mode``. quick: this 2-core CPU machine, <= 30 min; gpu: one GPU,
-#: <= 15 min by design (not measured: no GPU was lent); full: a GPU node, the paper's scale.
+#: Presets of ``synth study --mode``. quick: this 2-core CPU machine, meant for <= 30 min, but
+#: with the samples per pixel of the noise budget it costs about 5,200 CPU s (estimated from the
+#: measured cost of one sample: source 11 CPU s, ablation 27; one training step 0.16 CPU s):
+#: about 45 min on 2 quiet cores (34 min at 3 seeds x 300 steps); gpu: one GPU, <= 15 min by
+#: design (not measured: no GPU was lent); full: a GPU node, the paper's scale.
 STUDY_MODES: dict[str, StudyConfig] = {
     "quick": StudyConfig(),
     "gpu": StudyConfig(
