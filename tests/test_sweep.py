@@ -131,8 +131,9 @@ def test_zero_change_sweep_reproduces_source(source: Path, swept: Path, tmp_path
 def test_crosstalk_changes_images_and_scales_modulation_by_1_minus_3c(source: Path, swept: Path) -> None:
     """Symmetric mixing M = (1-3c) I + c J keeps a + b cos(...)'s offset and scales the
     three-phase (zero-sum) part by 1 - 3c, so the PPN modulation b drops by that factor, times
-    the ratio of the exposures the auto exposure metered for the two variants (recorded in
-    meta.json; the mixing lowers the brightest channel, so the exposure grows by 3-6 % here)."""
+    the ratio of the exposures (times the auto gain) the auto exposure metered for the two
+    variants (recorded in meta.json; the mixing lowers the brightest channel, so the exposure
+    grows by 3-6 % here)."""
     from synth.io import read_exr, read_png
 
     for s in samples(source):
@@ -140,9 +141,11 @@ def test_crosstalk_changes_images_and_scales_modulation_by_1_minus_3c(source: Pa
             assert digest(swept / "v002" / "samples" / s.name / name) != digest(swept / "v000" / "samples" / s.name / name), name
         m0 = read_exr(swept / "v000" / "samples" / s.name / "ppn0.exr")["modulation"]
         m1 = read_exr(swept / "v002" / "samples" / s.name / "ppn0.exr")["modulation"]
-        t0, t1 = (json.loads((swept / v / "samples" / s.name / "meta.json").read_text())["cameras"][0]["sensor"]["exposure_s_used"]
-                  for v in ("v000", "v002"))
-        assert t1 != t0  # metered per variant
+        sensors = [json.loads((swept / v / "samples" / s.name / "meta.json").read_text())["cameras"][0]["sensor"]
+                   for v in ("v000", "v002")]
+        # the light collected and amplified: exposure x the auto gain (at the 50 ms cap the gain rises)
+        # (metered per variant; equal where both variants end at the cap with the largest gain)
+        t0, t1 = (x["exposure_s_used"] * x["auto_exposure"]["gain_factor"] for x in sensors)
         lit = read_png(s / "mask0lit.png") > 0
         sel = lit & (m0 > np.percentile(m0[lit], 50))  # well-modulated pixels: noise bias small
         assert sel.sum() > 500
