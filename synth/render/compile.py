@@ -327,7 +327,12 @@ def projector_slide(pattern_rgb: np.ndarray, proj) -> np.ndarray:
     colour act radially about the axis. Without either, the emitted image itself (bit for bit)."""
     img = pattern_rgb
     if proj.optics is not None and proj.optics.falloff_exponent > 0:
-        img = (np.asarray(img, dtype=np.float32) * proj.relative_illumination()[..., None]).astype(np.float32)
+        img = np.asarray(img, dtype=np.float32)
+        if img.shape[:2] != (proj.height_px, proj.width_px):  # a smaller slide shown stretched (e.g. a flat field)
+            import cv2
+
+            img = cv2.resize(img, (proj.width_px, proj.height_px), interpolation=cv2.INTER_NEAREST)
+        img = (img * proj.relative_illumination()[..., None]).astype(np.float32)
     w, h, left, top = proj.canvas_px
     if (w, h) == (proj.width_px, proj.height_px):
         return img
