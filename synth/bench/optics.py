@@ -330,18 +330,18 @@ def lens_warp_error(repeats: int = 2) -> dict[str, Any]:
     return out
 
 
-def checker_edge_bands(coc_px: float = 8.0, n: int = 1024) -> dict[str, Any]:
-    """Issue 20.2: the bands at the edge of two equal-mean checker planes (a half-plane foreground
-    over a background; 8 px checkers), each depth-defocus method against the exact thin lens
-    (the aperture sampled, see ``tests/test_defocus_layers.py``): the largest deviation of the
-    row-mean profile across the edge, for a blurred foreground over a sharp background, a sharp
-    foreground over a blurred background and flat (equal radiance) planes."""
+def checker_edge_images(coc_fg_px: float, coc_bg_px: float, checker: bool = True, n: int = 1024
+                        ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Two equal-mean planes meeting at a vertical edge (a half-plane foreground at the left of
+    column 56 over a background; 8 px checkers, or flat): (the pinhole image [48, 112], the exact
+    thin lens with the aperture sampled at ``n`` points, {depth-defocus method: its result}) for
+    the signed circles of confusion of the foreground and the background."""
     from synth.camera import optics as opt
 
     h, w, x0, period = 48, 112, 56, 8
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
 
-    def tex(uu: np.ndarray, vv: np.ndarray, checker: bool, phase: float) -> np.ndarray:
+    def tex(uu: np.ndarray, vv: np.ndarray, phase: float) -> np.ndarray:
         if not checker:
             return np.ones_like(uu)
         return 0.5 + 0.4 * np.sign(np.sin(np.pi * (uu + phase) / period) * np.sin(np.pi * (vv + 0.5 * phase) / period))
@@ -349,26 +349,34 @@ def checker_edge_bands(coc_px: float = 8.0, n: int = 1024) -> dict[str, Any]:
     r, th = np.sqrt((np.arange(n) + 0.5) / n), np.arange(n) * math.pi * (3 - math.sqrt(5))
     ax, ay = r * np.cos(th), r * np.sin(th)
     ss = (np.arange(8) + 0.5) / 8 - 0.5
+    pin = sum(np.where(u + dx < x0, tex(u + dx, v + dy, 0.0), tex(u + dx, v + dy, 3.0)) for dx in ss for dy in ss) / 64.0
+    rng = np.random.default_rng(0)
+    ref = np.zeros((h, w))
+    cf, cb = coc_fg_px, coc_bg_px
+    for k in range(0, n, 256):
+        uu, vv = u[..., None] + rng.random(256) - 0.5, v[..., None] + rng.random(256) - 0.5
+        uf, vf, ub, vb = uu + ax[k:k + 256] * cf / 2, vv + ay[k:k + 256] * cf / 2, uu + ax[k:k + 256] * cb / 2, vv + ay[k:k + 256] * cb / 2
+        ref += np.where(uf < x0, tex(uf, vf, 0.0), tex(ub, vb, 3.0)).sum(-1)
+    ref /= n
+    img = np.repeat(pin[..., None], 3, axis=2).astype(np.float32)
+    coc = np.where(u < x0, cf, cb)
+    return pin, ref, {name: fn(img, coc)[..., 0].astype(np.float64) for name, fn in opt.DEPTH_DEFOCUS_METHODS.items()}
+
+
+def checker_edge_bands(coc_px: float = 8.0, n: int = 1024) -> dict[str, Any]:
+    """Issue 20.2: the bands at the edge of two equal-mean checker planes
+    (:func:`checker_edge_images`), each depth-defocus method against the exact thin lens (see
+    ``tests/test_defocus_layers.py``): the largest deviation of the row-mean profile across the
+    edge, for a blurred foreground over a sharp background, a sharp foreground over a blurred
+    background and flat (equal radiance) planes."""
     out: dict[str, Any] = {"coc_px": coc_px}
     for case, (cf, cb) in {"blurred foreground": (coc_px, 0.0), "blurred background": (0.0, -coc_px)}.items():
         for checker in (True, False):
-            pin = sum(np.where(u + dx < x0, tex(u + dx, v + dy, checker, 0.0), tex(u + dx, v + dy, checker, 3.0))
-                      for dx in ss for dy in ss) / 64.0
-            rng = np.random.default_rng(0)
-            ref = np.zeros((h, w))
-            for k in range(0, n, 256):
-                uu, vv = u[..., None] + rng.random(256) - 0.5, v[..., None] + rng.random(256) - 0.5
-                uf, vf, ub, vb = uu + ax[k:k + 256] * cf / 2, vv + ay[k:k + 256] * cf / 2, uu + ax[k:k + 256] * cb / 2, vv + ay[k:k + 256] * cb / 2
-                ref += np.where(uf < x0, tex(uf, vf, checker, 0.0), tex(ub, vb, checker, 3.0)).sum(-1)
-            ref /= n
-            img = np.repeat(pin[..., None], 3, axis=2).astype(np.float32)
-            coc = np.where(u < x0, cf, cb)
-            for name, fn in opt.DEPTH_DEFOCUS_METHODS.items():
-                t0 = time.perf_counter()
-                res = fn(img, coc)[..., 0].astype(np.float64)
+            _, ref, results = checker_edge_images(cf, cb, checker, n)
+            for name, res in results.items():
                 band = res.mean(axis=0)[12:-12] / ref.mean(axis=0)[12:-12] - 1.0
                 out[f"{case}, {'checker' if checker else 'flat'}, {name}"] = {
-                    "band_min": float(band.min()), "band_max": float(band.max()), "seconds": time.perf_counter() - t0}
+                    "band_min": float(band.min()), "band_max": float(band.max())}
     return out
 
 
