@@ -327,6 +327,43 @@ def test_edge_spread_of_a_box_kernel_is_the_shifted_average():
     np.testing.assert_allclose(edge_spread(s, k, a), expected, atol=1e-12)
 
 
+@pytest.mark.parametrize(("z_m", "offset"), [(0.45, (0.0, 0.0)), (0.75, (0.0, 0.0)), (0.45, (0.3, 0.25))])
+def test_the_fits_edge_spread_is_the_camera_stage_on_an_ideal_edge(z_m, offset):
+    """The lens fit's model of a straight edge (site_spread) against the camera stage itself
+    (optical_image) on the ideal pixel-integrated edge: at an f-number off blur_f_number_ref (the
+    aberration blur scales as N^-p), with axial colour and a blur growing with the field (off axis
+    the stage blends the axis and corner PSFs per pixel). Distortion, lateral colour and the
+    relative illumination are off (they move or scale the edge, which the fit solves per depth)."""
+    from synth.camera.optics import optical_image, optics_plan
+    from synth.fit.blocks import FitContext
+    from synth.fit.lens import field_weights, light_fraction, site_spread
+    from synth.rig.geometry import build_rig
+
+    cfg = load_config(None, ["rig.resolution_scale=0.2", "camera.optics.distortion=[0,0,0,0]",
+                             "camera.optics.lateral_ca_ppm=[0,0,0]", "camera.optics.natural_vignetting=false",
+                             "camera.optics.vignetting=0", "camera.optics.blur_sigma_px=2.0",
+                             "camera.optics.f_number=2.8", "camera.optics.blur_aperture_exponent=1.0",
+                             "camera.optics.blur_field_growth=2.0", "camera.optics.axial_ca_um=[30,0,-30]"])
+    rig = build_rig(cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
+    cam, o = rig.left, cfg.camera.optics
+    plan = optics_plan(cam, o, cfg.rig.camera_qe)
+    a = math.radians(5.0)
+    u0, v0 = cam.cx_px + offset[0] * cam.width_px, cam.cy_px + offset[1] * cam.height_px
+    v, u = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(np.float64)
+    s = (u - u0) * math.cos(a) + (v - v0) * math.sin(a)
+    ideal = np.repeat(light_fraction(s, a)[..., None], 3, axis=2).astype(np.float32)
+    out = optical_image(ideal, plan, np.full(s.shape, z_m, np.float32))
+    rows, cols = np.nonzero((np.abs(u - u0) < 20) & (np.abs(v - v0) < 20))
+    ctx = FitContext(cfg, rig, None)
+    fw = field_weights(ctx, rows, cols)
+    assert fw is not None and (fw.max() > 0.1 if offset != (0.0, 0.0) else fw.max() < 0.01)
+    for c in range(3):
+        cw = np.eye(3)[c]
+        model = site_spread(ctx, s[rows, cols], a, fw, (o.blur_sigma_px, o.f_number, o.focus_distance_m), z_m, cw)
+        # float32 filtering against float64 sums; a blur of the wrong width is off by > 1e-2
+        np.testing.assert_allclose(model, out[rows, cols, c], atol=2e-4, err_msg=f"channel {c}")
+
+
 # ---------------------------------------------------------------------------------------------
 # The protocol, the overlays
 # ---------------------------------------------------------------------------------------------

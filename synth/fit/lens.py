@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, special
 
-from synth.camera.optics import defocus_by_depth, psf_kernel
+from synth.camera.optics import defocus_by_depth, field_blur_weight, psf_kernel
 from synth.errors import ConfigError
 from synth.fit.blocks import FIT_BLOCKS, BlockResult, Estimate, FitBlock, FitContext, dark_offset, not_fitted, plane_roi
 from synth.fit.captures import CaptureSet, bayer_planes
@@ -69,15 +69,20 @@ def light_fraction(s: np.ndarray, angle_rad: float) -> np.ndarray:
 
 
 def lens_kernel(ctx: FitContext, sigma_native_px: float, f_number: float, focus_m: float, z_m: float,
-                channel_weights: np.ndarray) -> np.ndarray:
+                channel_weights: np.ndarray, corner: bool = False) -> np.ndarray:
     """The camera stage's blur kernel at a depth (render px, odd square, sums to 1): the defocus of
-    ``defocus_by_depth`` and the PSF of ``psf_kernel`` at these lens values (its diffraction and
-    Gaussian parts applied in turn, as ``psf_kernel`` composes them), mixed over the channels that
-    reach a site (``channel_weights``, the crosstalk's share of each channel's light)."""
+    ``defocus_by_depth`` (each channel about its own focus with ``axial_ca_um``) and the PSF of
+    ``psf_kernel`` at these lens values (its diffraction and Gaussian parts applied in turn, as
+    ``psf_kernel`` composes them), mixed over the channels that reach a site (``channel_weights``,
+    the crosstalk's share of each channel's light). ``sigma_native_px`` is ``blur_sigma_px``, the
+    blur quoted at ``blur_f_number_ref``: the Gaussian is the lens's aberration blur at
+    ``f_number`` (``blur_aperture_exponent``), on the axis or, ``corner``, at the image corner
+    (``blur_field_growth``; the camera stage blends the two per pixel, :func:`field_weights`)."""
     base = ctx.cfg.camera.optics
     cam = ctx.camera
     optics = base.model_copy(update={"blur_sigma_px": float(sigma_native_px), "f_number": float(f_number),
                                      "focus_distance_m": float(focus_m)})
+    aberration = float(optics.aberration_sigma_native_px(1.0 if corner else 0.0))
     n = 15
     delta = np.zeros((2 * n + 1, 2 * n + 1, 3), np.float32)
     delta[n, n, :] = 1.0
@@ -91,7 +96,7 @@ def lens_kernel(ctx: FitContext, sigma_native_px: float, f_number: float, focus_
         if channel_weights[c] == 0:
             continue
         ch = np.ascontiguousarray(img[..., c])
-        for k in (_airy(ctx, float(f_number), c), _gauss(ctx, float(sigma_native_px), c)):
+        for k in (_airy(ctx, float(f_number), c), _gauss(ctx, aberration, c)):
             if k is not None:
                 ch = cv2.filter2D(ch, -1, k, borderType=cv2.BORDER_CONSTANT)
         out += channel_weights[c] * ch
@@ -139,12 +144,37 @@ def _airy(ctx: FitContext, f_number: float, channel: int) -> np.ndarray | None:
 
 
 def _gauss(ctx: FitContext, sigma_native_px: float, channel: int) -> np.ndarray | None:
-    """The camera stage's aberration kernel (``psf_kernel`` without diffraction)."""
+    """The camera stage's aberration kernel (``psf_kernel`` without diffraction) of a Gaussian of
+    ``sigma_native_px`` native px (the blur where it applies, not ``blur_sigma_px``)."""
     if sigma_native_px <= 0:
         return None
     o = ctx.cfg.camera.optics.model_copy(update={"blur_sigma_px": float(sigma_native_px), "diffraction": False})
     cam = ctx.camera
-    return psf_kernel(o, cam.pixel_pitch_um, cam.native_pixel_pitch_um, channel, ctx.cfg.rig.camera_qe)
+    return psf_kernel(o, cam.pixel_pitch_um, cam.native_pixel_pitch_um, channel, ctx.cfg.rig.camera_qe,
+                      float(sigma_native_px))
+
+
+def field_weights(ctx: FitContext, rows: np.ndarray, cols: np.ndarray) -> np.ndarray | None:
+    """At raw pixels (rows, cols): the weight of the corner's PSF against the axis's in the camera
+    stage's field-dependent blur (:func:`synth.camera.optics.field_blur_weight`, which depends on
+    ``blur_field_growth`` alone, not on the blur it scales); None where the blur is uniform."""
+    base = ctx.cfg.camera.optics
+    if base.blur_field_growth == 0:
+        return None
+    w = field_blur_weight(ctx.camera, base.model_copy(update={"blur_sigma_px": 1.0}))
+    return None if w is None else np.asarray(w, np.float64)[np.asarray(rows, int), np.asarray(cols, int)]
+
+
+def site_spread(ctx: FitContext, s: np.ndarray, angle_rad: float, weights: np.ndarray | None,
+                lens: tuple[float, float, float], z_m: float, channel_weights: np.ndarray) -> np.ndarray:
+    """The simulator's edge spread at the sites (signed distances ``s``): that of the axis kernel,
+    blended per site towards the corner kernel's by the field weights (as the camera stage blends
+    the two blurred images)."""
+    spread = edge_spread(s, lens_kernel(ctx, *lens, z_m, channel_weights), angle_rad)
+    if weights is None or lens[0] <= 0:
+        return spread
+    corner = edge_spread(s, lens_kernel(ctx, *lens, z_m, channel_weights, corner=True), angle_rad)
+    return spread + weights * (corner - spread)
 
 
 def edge_spread(s: np.ndarray, kernel: np.ndarray, angle_rad: float) -> np.ndarray:
@@ -267,14 +297,13 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
         a, rho = _erf_edge(u, v, y, centre, d["angle0"])
         s = (u - centre[0]) * math.cos(a) + (v - centre[1]) * math.sin(a) - rho
         wts = 1.0 / np.sqrt(np.maximum(y, 1.0))
-        data.append((d["z_m"], a, rho, s, u, v, y, wts))
+        data.append((d["z_m"], a, rho, s, u, v, y, wts, field_weights(ctx, d["rows"], d["cols"])))
 
     def residuals(p: np.ndarray) -> np.ndarray:
-        sig, n, focus = float(p[0]), float(p[1]), float(p[2])
+        lens = (max(float(p[0]), 0.0), float(p[1]), float(p[2]))
         out = []
-        for z, a, _rho, s, u, v, y, wts in data:
-            k = lens_kernel(ctx, max(sig, 0.0), n, focus, z, cw)
-            out.append(_depth_residual(s, u, v, y, wts, edge_spread(s, k, a))[0])
+        for z, a, _rho, s, u, v, y, wts, fw in data:
+            out.append(_depth_residual(s, u, v, y, wts, site_spread(ctx, s, a, fw, lens, z, cw))[0])
         return np.concatenate(out)
 
     f_mm = ctx.camera.focal_length_mm
@@ -333,9 +362,8 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
                                      "RMS of the noise-normalised site residuals"))
     # the edge spread and e-SFR per depth, measured and modelled
     per_depth = []
-    for z, a, rho, s, u, v, y, wts in data:
-        k = lens_kernel(ctx, sigma_px, n_fit, focus_fit, z, cw)
-        spread = edge_spread(s, k, a)
+    for z, a, rho, s, u, v, y, wts, fw in data:
+        spread = site_spread(ctx, s, a, fw, (sigma_px, n_fit, focus_fit), z, cw)
         _, coef = _depth_residual(s, u, v, y, wts, spread)
         du, dv = u - u.mean(), v - v.mean()
         light = coef[0] + coef[2] * du + coef[3] * dv
