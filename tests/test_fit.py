@@ -364,6 +364,31 @@ def test_the_fits_edge_spread_is_the_camera_stage_on_an_ideal_edge(z_m, offset):
         np.testing.assert_allclose(model, out[rows, cols, c], atol=2e-4, err_msg=f"channel {c}")
 
 
+@pytest.mark.parametrize("delta_px", [-0.04, 0.0, 0.03])
+def test_the_lens_fit_refines_the_edge_position_to_first_order(delta_px):
+    """The per-depth levels solve the edge's small shift from the erf position with the spread's
+    slope: an edge moved by δ from where the sites' distances put it gives back δ (its first order
+    error is δ² times the spread's curvature, ~1e-4 px here), and no residual beyond that."""
+    from synth.fit.lens import _depth_residual, edge_spread
+
+    a = math.radians(5.0)
+    rng = np.random.default_rng(0)
+    u, v = rng.uniform(-20, 20, 2000), rng.uniform(-20, 20, 2000)
+    s = u * math.cos(a) + v * math.sin(a)
+    g = np.exp(-0.5 * (np.arange(-4, 5) / 1.2) ** 2)
+    k = np.outer(g, g) / np.outer(g, g).sum()
+    light, dark = 3000.0 + 4.0 * u, 400.0 - 1.0 * v  # a gradient on each side
+    y = dark + (light - dark) * edge_spread(s - delta_px, k, a)
+    h = 0.02
+    slope = (edge_spread(s + h, k, a) - edge_spread(s - h, k, a)) / (2 * h)
+    res, coef = _depth_residual(s, u, v, y, np.ones_like(y), edge_spread(s, k, a), slope)
+    assert -coef[6] / (coef[0] - coef[1]) == pytest.approx(delta_px, abs=2e-4)
+    assert np.sqrt(np.mean(res**2)) < 0.05 * 2600 * delta_px**2 + 1e-6
+    # without the slope the same edge leaves a residual of the shift's size
+    res0, _ = _depth_residual(s, u, v, y, np.ones_like(y), edge_spread(s, k, a))
+    assert delta_px == 0.0 or np.sqrt(np.mean(res0**2)) > 10 * np.sqrt(np.mean(res**2))
+
+
 # ---------------------------------------------------------------------------------------------
 # The protocol, the overlays
 # ---------------------------------------------------------------------------------------------

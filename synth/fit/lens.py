@@ -4,9 +4,11 @@ several depths.
 The camera stage blurs the ideal image (each render pixel the integral of the scene over its
 square) with discrete kernels at the render pitch: the defocus disc of the thin lens at the
 plane's depth (:func:`synth.camera.optics.defocus_by_depth`: the circle of confusion
-``c = (f fx / N) |1/z − 1/S|`` render px, in layers 0.5 px apart), then the lens PSF (the Airy
-pattern at N and a Gaussian of ``blur_sigma_px`` native px, :func:`synth.camera.optics.
-psf_kernel`). A straight edge seen through that is, at a pixel at signed distance s from the edge,
+``c = (f fx / N) |1/z − 1/S|`` render px, in layers 0.5 px apart, each channel about its own
+focus with ``axial_ca_um``), then the lens PSF (the Airy pattern at N and a Gaussian of
+``blur_sigma_px (N_ref/N)^p`` native px, :func:`synth.camera.optics.psf_kernel`; with
+``blur_field_growth`` the stage blends the axis PSF with the corner's per pixel, and so does the
+model at each site). A straight edge seen through that is, at a pixel at signed distance s from the edge,
 ``dark + (light − dark) Σ_mn k[m, n] L(s − m cos a − n sin a)`` with ``L`` the light fraction of a
 pixel square (the CDF of the sum of two uniforms, closed form) and a the edge's tilt: the edge
 spread function of the simulator, exactly, for given (σ, N, S). The fit:
@@ -14,8 +16,9 @@ spread function of the simulator, exactly, for given (σ, N, S). The fit:
 1. per depth, an erf edge over the green Bayer sites of a window at the image centre gives the
    edge's tilt and position;
 2. (σ, N, S) by least squares over every depth's green sites at once, the edge's light and dark
-   levels with a linear gradient on each side (the illumination's fall-off) solved linearly per
-   depth (variable projection), from the best of a coarse grid over (N, S);
+   levels with a linear gradient on each side (the illumination's fall-off) and a small shift of
+   the edge from the erf's position (first order, the spread's slope) solved linearly per depth
+   (variable projection), from the best of a coarse grid over (N, S);
 3. an uncertainty from the Jacobian; a parameter the edges do not constrain (a blur kernel below
    the render pixel at every depth, a circle of confusion under one pixel everywhere) is not fitted.
 
@@ -177,6 +180,21 @@ def site_spread(ctx: FitContext, s: np.ndarray, angle_rad: float, weights: np.nd
     return spread + weights * (corner - spread)
 
 
+#: step (px) of the central difference that gives the edge spread's slope (the edge's position refinement)
+SLOPE_STEP_PX = 0.02
+
+
+def _spread_and_slope(ctx: FitContext, s: np.ndarray, angle_rad: float, weights: np.ndarray | None,
+                      lens: tuple[float, float, float], z_m: float, channel_weights: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`site_spread` at ``s`` and its derivative along ``s`` (central difference)."""
+    h = SLOPE_STEP_PX
+    both = site_spread(ctx, np.concatenate([s, s + h, s - h]), angle_rad,
+                       None if weights is None else np.tile(weights, 3), lens, z_m, channel_weights)
+    n = s.size
+    return both[:n], (both[n:2 * n] - both[2 * n:]) / (2.0 * h)
+
+
 def edge_spread(s: np.ndarray, kernel: np.ndarray, angle_rad: float) -> np.ndarray:
     """Σ_mn k[m, n] L(s − m cos a − n sin a): the light fraction of pixels at distances s (1 or 0
     beyond the kernel's reach, where it is exactly that)."""
@@ -276,13 +294,20 @@ def _sites(d: dict[str, Any], centre) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def _depth_residual(s: np.ndarray, u: np.ndarray, v: np.ndarray, y: np.ndarray, wts: np.ndarray,
-                    spread: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted residual of the best light/dark levels with a linear gradient on each side."""
+                    spread: np.ndarray, slope: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted residual of the best light/dark levels with a linear gradient on each side and,
+    given the spread's ``slope`` along s, the best small shift of the edge: ``c · slope`` with
+    ``c = −δ (light − dark)`` is the first order of moving the edge by δ. The erf fit's position
+    is biased by the illumination's gradient across the edge (0.015 px at 0.4 m under the
+    default cos² projector fall-off, which biased the fitted focus 1.3 % without noise)."""
     du, dv = u - u.mean(), v - v.mean()
-    a = np.column_stack([spread, 1 - spread, spread * du, spread * dv, (1 - spread) * du, (1 - spread) * dv])
+    cols = [spread, 1 - spread, spread * du, spread * dv, (1 - spread) * du, (1 - spread) * dv]
+    if slope is not None:
+        cols.append(slope)
+    a = np.column_stack(cols)
     aw = a * wts[:, None]
-    # the normal equations of six unknowns (lstsq's SVD costs ten times more here)
-    coef = np.linalg.solve(aw.T @ aw + 1e-12 * np.eye(6), aw.T @ (y * wts))
+    # the normal equations of six or seven unknowns (lstsq's SVD costs ten times more here)
+    coef = np.linalg.solve(aw.T @ aw + 1e-12 * np.eye(a.shape[1]), aw.T @ (y * wts))
     return (a @ coef - y) * wts, coef
 
 
@@ -303,7 +328,7 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
         lens = (max(float(p[0]), 0.0), float(p[1]), float(p[2]))
         out = []
         for z, a, _rho, s, u, v, y, wts, fw in data:
-            out.append(_depth_residual(s, u, v, y, wts, site_spread(ctx, s, a, fw, lens, z, cw))[0])
+            out.append(_depth_residual(s, u, v, y, wts, *_spread_and_slope(ctx, s, a, fw, lens, z, cw))[0])
         return np.concatenate(out)
 
     f_mm = ctx.camera.focal_length_mm
@@ -329,7 +354,7 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
         x0[0] = s0
         fits.append(optimize.least_squares(residuals, x0, bounds=(lo, hi), diff_step=2e-3, x_scale=[0.3, 0.5, 0.2]))
     r = min(fits, key=lambda q: q.cost)
-    dof = max(1, r.fun.size - 3 - 6 * len(data))
+    dof = max(1, r.fun.size - 3 - 7 * len(data))
     chi2 = float(2 * r.cost / dof)
     jac = r.jac
     with np.errstate(all="ignore"):
@@ -363,8 +388,13 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
     # the edge spread and e-SFR per depth, measured and modelled
     per_depth = []
     for z, a, rho, s, u, v, y, wts, fw in data:
+        spread, slope = _spread_and_slope(ctx, s, a, fw, (sigma_px, n_fit, focus_fit), z, cw)
+        _, coef = _depth_residual(s, u, v, y, wts, spread, slope)
+        # the edge where the fit puts it (the erf's position refined by the shift)
+        shift = -coef[6] / max(coef[0] - coef[1], 1e-9)
+        s = s - shift
+        rho = rho + shift
         spread = site_spread(ctx, s, a, fw, (sigma_px, n_fit, focus_fit), z, cw)
-        _, coef = _depth_residual(s, u, v, y, wts, spread)
         du, dv = u - u.mean(), v - v.mean()
         light = coef[0] + coef[2] * du + coef[3] * dv
         dark = coef[1] + coef[4] * du + coef[5] * dv
