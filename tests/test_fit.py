@@ -327,6 +327,68 @@ def test_edge_spread_of_a_box_kernel_is_the_shifted_average():
     np.testing.assert_allclose(edge_spread(s, k, a), expected, atol=1e-12)
 
 
+@pytest.mark.parametrize(("z_m", "offset"), [(0.45, (0.0, 0.0)), (0.75, (0.0, 0.0)), (0.45, (0.3, 0.25))])
+def test_the_fits_edge_spread_is_the_camera_stage_on_an_ideal_edge(z_m, offset):
+    """The lens fit's model of a straight edge (site_spread) against the camera stage itself
+    (optical_image) on the ideal pixel-integrated edge: at an f-number off blur_f_number_ref (the
+    aberration blur scales as N^-p), with axial colour and a blur growing with the field (off axis
+    the stage blends the axis and corner PSFs per pixel). Distortion, lateral colour and the
+    relative illumination are off (they move or scale the edge, which the fit solves per depth)."""
+    from synth.camera.optics import optical_image, optics_plan
+    from synth.fit.blocks import FitContext
+    from synth.fit.lens import field_weights, light_fraction, site_spread
+    from synth.rig.geometry import build_rig
+
+    cfg = load_config(None, ["rig.resolution_scale=0.2", "camera.optics.distortion=[0,0,0,0]",
+                             "camera.optics.lateral_ca_ppm=[0,0,0]", "camera.optics.natural_vignetting=false",
+                             "camera.optics.vignetting=0", "camera.optics.blur_sigma_px=2.0",
+                             "camera.optics.f_number=2.8", "camera.optics.blur_aperture_exponent=1.0",
+                             "camera.optics.blur_field_growth=2.0", "camera.optics.axial_ca_um=[30,0,-30]"])
+    rig = build_rig(cfg.rig, cfg.pattern.width_px, cfg.pattern.height_px)
+    cam, o = rig.left, cfg.camera.optics
+    plan = optics_plan(cam, o, cfg.rig.camera_qe)
+    a = math.radians(5.0)
+    u0, v0 = cam.cx_px + offset[0] * cam.width_px, cam.cy_px + offset[1] * cam.height_px
+    v, u = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(np.float64)
+    s = (u - u0) * math.cos(a) + (v - v0) * math.sin(a)
+    ideal = np.repeat(light_fraction(s, a)[..., None], 3, axis=2).astype(np.float32)
+    out = optical_image(ideal, plan, np.full(s.shape, z_m, np.float32))
+    rows, cols = np.nonzero((np.abs(u - u0) < 20) & (np.abs(v - v0) < 20))
+    ctx = FitContext(cfg, rig, None)
+    fw = field_weights(ctx, rows, cols)
+    assert fw is not None and (fw.max() > 0.1 if offset != (0.0, 0.0) else fw.max() < 0.01)
+    for c in range(3):
+        cw = np.eye(3)[c]
+        model = site_spread(ctx, s[rows, cols], a, fw, (o.blur_sigma_px, o.f_number, o.focus_distance_m), z_m, cw)
+        # float32 filtering against float64 sums; a blur of the wrong width is off by > 1e-2
+        np.testing.assert_allclose(model, out[rows, cols, c], atol=2e-4, err_msg=f"channel {c}")
+
+
+@pytest.mark.parametrize("delta_px", [-0.04, 0.0, 0.03])
+def test_the_lens_fit_refines_the_edge_position_to_first_order(delta_px):
+    """The per-depth levels solve the edge's small shift from the erf position with the spread's
+    slope: an edge moved by δ from where the sites' distances put it gives back δ (its first order
+    error is δ² times the spread's curvature, ~1e-4 px here), and no residual beyond that."""
+    from synth.fit.lens import _depth_residual, edge_spread
+
+    a = math.radians(5.0)
+    rng = np.random.default_rng(0)
+    u, v = rng.uniform(-20, 20, 2000), rng.uniform(-20, 20, 2000)
+    s = u * math.cos(a) + v * math.sin(a)
+    g = np.exp(-0.5 * (np.arange(-4, 5) / 1.2) ** 2)
+    k = np.outer(g, g) / np.outer(g, g).sum()
+    light, dark = 3000.0 + 4.0 * u, 400.0 - 1.0 * v  # a gradient on each side
+    y = dark + (light - dark) * edge_spread(s - delta_px, k, a)
+    h = 0.02
+    slope = (edge_spread(s + h, k, a) - edge_spread(s - h, k, a)) / (2 * h)
+    res, coef = _depth_residual(s, u, v, y, np.ones_like(y), edge_spread(s, k, a), slope)
+    assert -coef[6] / (coef[0] - coef[1]) == pytest.approx(delta_px, abs=2e-4)
+    assert np.sqrt(np.mean(res**2)) < 0.05 * 2600 * delta_px**2 + 1e-6
+    # without the slope the same edge leaves a residual of the shift's size
+    res0, _ = _depth_residual(s, u, v, y, np.ones_like(y), edge_spread(s, k, a))
+    assert delta_px == 0.0 or np.sqrt(np.mean(res0**2)) > 10 * np.sqrt(np.mean(res**2))
+
+
 # ---------------------------------------------------------------------------------------------
 # The protocol, the overlays
 # ---------------------------------------------------------------------------------------------

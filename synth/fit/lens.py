@@ -4,9 +4,11 @@ several depths.
 The camera stage blurs the ideal image (each render pixel the integral of the scene over its
 square) with discrete kernels at the render pitch: the defocus disc of the thin lens at the
 plane's depth (:func:`synth.camera.optics.defocus_by_depth`: the circle of confusion
-``c = (f fx / N) |1/z − 1/S|`` render px, in layers 0.5 px apart), then the lens PSF (the Airy
-pattern at N and a Gaussian of ``blur_sigma_px`` native px, :func:`synth.camera.optics.
-psf_kernel`). A straight edge seen through that is, at a pixel at signed distance s from the edge,
+``c = (f fx / N) |1/z − 1/S|`` render px, in layers 0.5 px apart, each channel about its own
+focus with ``axial_ca_um``), then the lens PSF (the Airy pattern at N and a Gaussian of
+``blur_sigma_px (N_ref/N)^p`` native px, :func:`synth.camera.optics.psf_kernel`; with
+``blur_field_growth`` the stage blends the axis PSF with the corner's per pixel, and so does the
+model at each site). A straight edge seen through that is, at a pixel at signed distance s from the edge,
 ``dark + (light − dark) Σ_mn k[m, n] L(s − m cos a − n sin a)`` with ``L`` the light fraction of a
 pixel square (the CDF of the sum of two uniforms, closed form) and a the edge's tilt: the edge
 spread function of the simulator, exactly, for given (σ, N, S). The fit:
@@ -14,8 +16,9 @@ spread function of the simulator, exactly, for given (σ, N, S). The fit:
 1. per depth, an erf edge over the green Bayer sites of a window at the image centre gives the
    edge's tilt and position;
 2. (σ, N, S) by least squares over every depth's green sites at once, the edge's light and dark
-   levels with a linear gradient on each side (the illumination's fall-off) solved linearly per
-   depth (variable projection), from the best of a coarse grid over (N, S);
+   levels with a linear gradient on each side (the illumination's fall-off) and a small shift of
+   the edge from the erf's position (first order, the spread's slope) solved linearly per depth
+   (variable projection), from the best of a coarse grid over (N, S);
 3. an uncertainty from the Jacobian; a parameter the edges do not constrain (a blur kernel below
    the render pixel at every depth, a circle of confusion under one pixel everywhere) is not fitted.
 
@@ -36,7 +39,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, special
 
-from synth.camera.optics import defocus_by_depth, psf_kernel
+from synth.camera.optics import defocus_by_depth, field_blur_weight, psf_kernel
 from synth.errors import ConfigError
 from synth.fit.blocks import FIT_BLOCKS, BlockResult, Estimate, FitBlock, FitContext, dark_offset, not_fitted, plane_roi
 from synth.fit.captures import CaptureSet, bayer_planes
@@ -69,15 +72,20 @@ def light_fraction(s: np.ndarray, angle_rad: float) -> np.ndarray:
 
 
 def lens_kernel(ctx: FitContext, sigma_native_px: float, f_number: float, focus_m: float, z_m: float,
-                channel_weights: np.ndarray) -> np.ndarray:
+                channel_weights: np.ndarray, corner: bool = False) -> np.ndarray:
     """The camera stage's blur kernel at a depth (render px, odd square, sums to 1): the defocus of
-    ``defocus_by_depth`` and the PSF of ``psf_kernel`` at these lens values (its diffraction and
-    Gaussian parts applied in turn, as ``psf_kernel`` composes them), mixed over the channels that
-    reach a site (``channel_weights``, the crosstalk's share of each channel's light)."""
+    ``defocus_by_depth`` (each channel about its own focus with ``axial_ca_um``) and the PSF of
+    ``psf_kernel`` at these lens values (its diffraction and Gaussian parts applied in turn, as
+    ``psf_kernel`` composes them), mixed over the channels that reach a site (``channel_weights``,
+    the crosstalk's share of each channel's light). ``sigma_native_px`` is ``blur_sigma_px``, the
+    blur quoted at ``blur_f_number_ref``: the Gaussian is the lens's aberration blur at
+    ``f_number`` (``blur_aperture_exponent``), on the axis or, ``corner``, at the image corner
+    (``blur_field_growth``; the camera stage blends the two per pixel, :func:`field_weights`)."""
     base = ctx.cfg.camera.optics
     cam = ctx.camera
     optics = base.model_copy(update={"blur_sigma_px": float(sigma_native_px), "f_number": float(f_number),
                                      "focus_distance_m": float(focus_m)})
+    aberration = float(optics.aberration_sigma_native_px(1.0 if corner else 0.0))
     n = 15
     delta = np.zeros((2 * n + 1, 2 * n + 1, 3), np.float32)
     delta[n, n, :] = 1.0
@@ -91,7 +99,7 @@ def lens_kernel(ctx: FitContext, sigma_native_px: float, f_number: float, focus_
         if channel_weights[c] == 0:
             continue
         ch = np.ascontiguousarray(img[..., c])
-        for k in (_airy(ctx, float(f_number), c), _gauss(ctx, float(sigma_native_px), c)):
+        for k in (_airy(ctx, float(f_number), c), _gauss(ctx, aberration, c)):
             if k is not None:
                 ch = cv2.filter2D(ch, -1, k, borderType=cv2.BORDER_CONSTANT)
         out += channel_weights[c] * ch
@@ -139,12 +147,52 @@ def _airy(ctx: FitContext, f_number: float, channel: int) -> np.ndarray | None:
 
 
 def _gauss(ctx: FitContext, sigma_native_px: float, channel: int) -> np.ndarray | None:
-    """The camera stage's aberration kernel (``psf_kernel`` without diffraction)."""
+    """The camera stage's aberration kernel (``psf_kernel`` without diffraction) of a Gaussian of
+    ``sigma_native_px`` native px (the blur where it applies, not ``blur_sigma_px``)."""
     if sigma_native_px <= 0:
         return None
     o = ctx.cfg.camera.optics.model_copy(update={"blur_sigma_px": float(sigma_native_px), "diffraction": False})
     cam = ctx.camera
-    return psf_kernel(o, cam.pixel_pitch_um, cam.native_pixel_pitch_um, channel, ctx.cfg.rig.camera_qe)
+    return psf_kernel(o, cam.pixel_pitch_um, cam.native_pixel_pitch_um, channel, ctx.cfg.rig.camera_qe,
+                      float(sigma_native_px))
+
+
+def field_weights(ctx: FitContext, rows: np.ndarray, cols: np.ndarray) -> np.ndarray | None:
+    """At raw pixels (rows, cols): the weight of the corner's PSF against the axis's in the camera
+    stage's field-dependent blur (:func:`synth.camera.optics.field_blur_weight`, which depends on
+    ``blur_field_growth`` alone, not on the blur it scales); None where the blur is uniform."""
+    base = ctx.cfg.camera.optics
+    if base.blur_field_growth == 0:
+        return None
+    w = field_blur_weight(ctx.camera, base.model_copy(update={"blur_sigma_px": 1.0}))
+    return None if w is None else np.asarray(w, np.float64)[np.asarray(rows, int), np.asarray(cols, int)]
+
+
+def site_spread(ctx: FitContext, s: np.ndarray, angle_rad: float, weights: np.ndarray | None,
+                lens: tuple[float, float, float], z_m: float, channel_weights: np.ndarray) -> np.ndarray:
+    """The simulator's edge spread at the sites (signed distances ``s``): that of the axis kernel,
+    blended per site towards the corner kernel's by the field weights (as the camera stage blends
+    the two blurred images)."""
+    spread = edge_spread(s, lens_kernel(ctx, *lens, z_m, channel_weights), angle_rad)
+    if weights is None or lens[0] <= 0:
+        return spread
+    corner = edge_spread(s, lens_kernel(ctx, *lens, z_m, channel_weights, corner=True), angle_rad)
+    return spread + weights * (corner - spread)
+
+
+#: step (px) of the central difference that gives the edge spread's slope (the edge's position refinement)
+SLOPE_STEP_PX = 0.02
+
+
+def _spread_and_slope(ctx: FitContext, s: np.ndarray, angle_rad: float, weights: np.ndarray | None,
+                      lens: tuple[float, float, float], z_m: float, channel_weights: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`site_spread` at ``s`` and its derivative along ``s`` (central difference)."""
+    h = SLOPE_STEP_PX
+    both = site_spread(ctx, np.concatenate([s, s + h, s - h]), angle_rad,
+                       None if weights is None else np.tile(weights, 3), lens, z_m, channel_weights)
+    n = s.size
+    return both[:n], (both[n:2 * n] - both[2 * n:]) / (2.0 * h)
 
 
 def edge_spread(s: np.ndarray, kernel: np.ndarray, angle_rad: float) -> np.ndarray:
@@ -246,13 +294,20 @@ def _sites(d: dict[str, Any], centre) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def _depth_residual(s: np.ndarray, u: np.ndarray, v: np.ndarray, y: np.ndarray, wts: np.ndarray,
-                    spread: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted residual of the best light/dark levels with a linear gradient on each side."""
+                    spread: np.ndarray, slope: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted residual of the best light/dark levels with a linear gradient on each side and,
+    given the spread's ``slope`` along s, the best small shift of the edge: ``c · slope`` with
+    ``c = −δ (light − dark)`` is the first order of moving the edge by δ. The erf fit's position
+    is biased by the illumination's gradient across the edge (0.015 px at 0.4 m under the
+    default cos² projector fall-off, which biased the fitted focus 1.3 % without noise)."""
     du, dv = u - u.mean(), v - v.mean()
-    a = np.column_stack([spread, 1 - spread, spread * du, spread * dv, (1 - spread) * du, (1 - spread) * dv])
+    cols = [spread, 1 - spread, spread * du, spread * dv, (1 - spread) * du, (1 - spread) * dv]
+    if slope is not None:
+        cols.append(slope)
+    a = np.column_stack(cols)
     aw = a * wts[:, None]
-    # the normal equations of six unknowns (lstsq's SVD costs ten times more here)
-    coef = np.linalg.solve(aw.T @ aw + 1e-12 * np.eye(6), aw.T @ (y * wts))
+    # the normal equations of six or seven unknowns (lstsq's SVD costs ten times more here)
+    coef = np.linalg.solve(aw.T @ aw + 1e-12 * np.eye(a.shape[1]), aw.T @ (y * wts))
     return (a @ coef - y) * wts, coef
 
 
@@ -267,14 +322,13 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
         a, rho = _erf_edge(u, v, y, centre, d["angle0"])
         s = (u - centre[0]) * math.cos(a) + (v - centre[1]) * math.sin(a) - rho
         wts = 1.0 / np.sqrt(np.maximum(y, 1.0))
-        data.append((d["z_m"], a, rho, s, u, v, y, wts))
+        data.append((d["z_m"], a, rho, s, u, v, y, wts, field_weights(ctx, d["rows"], d["cols"])))
 
     def residuals(p: np.ndarray) -> np.ndarray:
-        sig, n, focus = float(p[0]), float(p[1]), float(p[2])
+        lens = (max(float(p[0]), 0.0), float(p[1]), float(p[2]))
         out = []
-        for z, a, _rho, s, u, v, y, wts in data:
-            k = lens_kernel(ctx, max(sig, 0.0), n, focus, z, cw)
-            out.append(_depth_residual(s, u, v, y, wts, edge_spread(s, k, a))[0])
+        for z, a, _rho, s, u, v, y, wts, fw in data:
+            out.append(_depth_residual(s, u, v, y, wts, *_spread_and_slope(ctx, s, a, fw, lens, z, cw))[0])
         return np.concatenate(out)
 
     f_mm = ctx.camera.focal_length_mm
@@ -300,7 +354,7 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
         x0[0] = s0
         fits.append(optimize.least_squares(residuals, x0, bounds=(lo, hi), diff_step=2e-3, x_scale=[0.3, 0.5, 0.2]))
     r = min(fits, key=lambda q: q.cost)
-    dof = max(1, r.fun.size - 3 - 6 * len(data))
+    dof = max(1, r.fun.size - 3 - 7 * len(data))
     chi2 = float(2 * r.cost / dof)
     jac = r.jac
     with np.errstate(all="ignore"):
@@ -333,10 +387,14 @@ def lens_fit(st: dict[str, Any], ctx: FitContext, results) -> BlockResult:
                                      "RMS of the noise-normalised site residuals"))
     # the edge spread and e-SFR per depth, measured and modelled
     per_depth = []
-    for z, a, rho, s, u, v, y, wts in data:
-        k = lens_kernel(ctx, sigma_px, n_fit, focus_fit, z, cw)
-        spread = edge_spread(s, k, a)
-        _, coef = _depth_residual(s, u, v, y, wts, spread)
+    for z, a, rho, s, u, v, y, wts, fw in data:
+        spread, slope = _spread_and_slope(ctx, s, a, fw, (sigma_px, n_fit, focus_fit), z, cw)
+        _, coef = _depth_residual(s, u, v, y, wts, spread, slope)
+        # the edge where the fit puts it (the erf's position refined by the shift)
+        shift = -coef[6] / max(coef[0] - coef[1], 1e-9)
+        s = s - shift
+        rho = rho + shift
+        spread = site_spread(ctx, s, a, fw, (sigma_px, n_fit, focus_fit), z, cw)
         du, dv = u - u.mean(), v - v.mean()
         light = coef[0] + coef[2] * du + coef[3] * dv
         dark = coef[1] + coef[4] * du + coef[5] * dv
