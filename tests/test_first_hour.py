@@ -450,11 +450,17 @@ def test_preview_colour_maps() -> None:
 # ---------------------------------------------------------------------------------------------
 
 
+# the tiny world's 0.05-scale big pixels (a bin of 20 x 20 native pixels, 400x their light) saturate
+# where the ambient light alone fills one colour cycle: the usability warnings have their own tests
+# (tests/test_exposure.py -k usability); these check the GT statistics and the range warning
+NO_USABILITY = ("--max-saturated", "1", "--dark-level", "0")
+
+
 def test_stats_histograms_count_every_finite_gt_pixel(tiny_world, tmp_path, capsys) -> None:
     from synth.io import read_exr, read_pfm
 
     ds = tiny_world["ds"]
-    assert main(["stats", str(ds), "--json", "--out", str(tmp_path / "st")]) == 0
+    assert main(["stats", str(ds), "--json", "--out", str(tmp_path / "st"), *NO_USABILITY]) == 0
     stats = json.loads(capsys.readouterr().out)
     d = np.concatenate([read_pfm(f / "disp0.pfm").ravel() for f in sorted((ds / "samples").iterdir())])
     z = np.concatenate([read_exr(f / "depth0.exr")["Z"].ravel() for f in sorted((ds / "samples").iterdir())])
@@ -472,10 +478,10 @@ def test_stats_histograms_count_every_finite_gt_pixel(tiny_world, tmp_path, caps
 
 
 def test_stats_warns_beyond_a_networks_range_and_names_the_remedy(tiny_world, capsys) -> None:
-    assert main(["stats", str(tiny_world["ds"])]) == 0
+    assert main(["stats", str(tiny_world["ds"]), *NO_USABILITY]) == 0
     captured = capsys.readouterr()
     assert captured.err == "" and "disparity (left GT" in captured.out
-    assert main(["stats", str(tiny_world["ds"]), "--network-max-disp", "16"]) == 0
+    assert main(["stats", str(tiny_world["ds"]), "--network-max-disp", "16", *NO_USABILITY]) == 0
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith("synth stats: warning: disparity in the data reaches")
     scale = float(re.search(r"--scale ([0-9.]+)", line).group(1))
