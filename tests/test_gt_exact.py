@@ -145,19 +145,20 @@ def paper_cup():
 def test_paper_sliver_pixel_is_exact_and_passes(paper_cup):
     rig, spec, gts = paper_cup
     err = renderer_error_px(rig.left, gts[0])
-    # the defect: Mitsuba's point is off its pixel-centre ray by more than the tolerance there
-    # (measured: 0.0117 px at (v, u) = (399, 1067), the only pixel above 0.005 px)
-    assert err[399, 1067] > TOL_PX
+    # the defect: Mitsuba's point is off its pixel-centre ray near the tolerance at a sliver seen at
+    # grazing incidence. Which of the sliver's triangles the ray hits depends on the BVH Mitsuba
+    # builds, so where and how far varies between runs (measured: 0.0117 px at (v, u) = (399, 1067);
+    # 0.0081 px at (419, 1169) in another run); the GT is exact either way
+    worst = np.unravel_index(np.nanargmax(err), err.shape)
+    assert err[worst] > 0.5 * TOL_PX
     check = check_left_disparity(rig, gts[0], TOL_PX, gts[1])
-    print(check.as_dict())
+    print(check.as_dict(), "worst renderer pixel", worst, err[worst])
     require_passed(check, "paper cup")
-    # that pixel is ill-conditioned (a sliver at grazing incidence): it is checked against its
-    # float32 error, not the tolerance; the well-conditioned pixels meet the tolerance with room
-    # (measured: 1.1e-3 px; 225614 ill-conditioned pixels of 4608000)
-    assert TOL_PX < 16 * gts[0].hits.rounding_px[399, 1067]
+    # ill-conditioned pixels are checked against their float32 error, not the tolerance; the
+    # well-conditioned pixels meet the tolerance with room (measured: 1.1e-3 px; 225614
+    # ill-conditioned pixels of 4608000)
     assert 0 < check.ill_conditioned_pixels < 0.1 * check.renderer_checked_pixels
     assert check.renderer_max_error_px < 0.3 * TOL_PX
-    assert check.renderer_max_error_ill_conditioned_px > TOL_PX
     assert check.max_error_px < 1e-4  # float32 rounding of d (measured 3.1e-5 px)
     assert_depth_is_the_reference(rig, gts, spec)
 
