@@ -393,12 +393,13 @@ MEASUREMENTS: dict[str, Any] = {"pitch": native_pitch_phase_error, "warp": lens_
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
-    import json
+
+    from synth.io.text import json_text
 
     p = argparse.ArgumentParser(prog="python -m synth.bench.optics", description="One optics measurement, as JSON.")
     p.add_argument("name", choices=sorted(MEASUREMENTS))
     args = p.parse_args(argv)
-    print(json.dumps(MEASUREMENTS[args.name](), indent=1, default=float))
+    print(json_text(MEASUREMENTS[args.name](), indent=1))
     return 0
 
 
