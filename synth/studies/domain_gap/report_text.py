@@ -3,6 +3,8 @@ plain-word conclusions and the modes' cost; each computed from the result dict."
 
 from __future__ import annotations
 
+import math
+
 import json
 from typing import Any
 
@@ -61,10 +63,16 @@ def setup_section(result: dict[str, Any]) -> list[str]:
                                                   for run in cfg["runs"]) + ".", "",
           "Render noise against the camera's noise (render / sensor RMS, image / PPN phase, over lit, non-occluded "
           "pixels of the first scenes; it must stay below 0.5):", ""]
+    def ratio(x: float | None) -> float:  # a ratio with no pixels to measure (null in study.json) ranks last
+        return -math.inf if x is None else float(x)
+
+    def shown(x: float | None) -> str:
+        return "n/a (no pixels)" if x is None else f"{x:.2f}"
+
     for dom, pts in result["noise_budget"].items():
-        worst = max(pts.items(), key=lambda kv: max(kv[1]["image_ratio"], kv[1]["phase_ratio"]))
-        L.append(f"- {dom}: {len(pts)} setting(s), worst {worst[0]} {worst[1]['image_ratio']:.2f} / "
-                 f"{worst[1]['phase_ratio']:.2f} ({'ok' if all(p['ok'] for p in pts.values()) else 'ABOVE 0.5'})")
+        worst = max(pts.items(), key=lambda kv: max(ratio(kv[1]["image_ratio"]), ratio(kv[1]["phase_ratio"])))
+        L.append(f"- {dom}: {len(pts)} setting(s), worst {worst[0]} {shown(worst[1]['image_ratio'])} / "
+                 f"{shown(worst[1]['phase_ratio'])} ({'ok' if all(p['ok'] for p in pts.values()) else 'ABOVE 0.5'})")
     L.append("")
     return L
 
