@@ -361,30 +361,21 @@ def test_two_runs_give_the_same_study(study, tmp_path):
     """Issue 25: the same settings, another folder, two workers instead of one (another pool
     scheduling): the same study.json apart from timing and load; a rerun into the first folder
     renders and trains nothing."""
+    from synth.io.text import json_text
+
     res, out = study
     again = run_study(tiny(2), tmp_path / "s2", progress=False, log=lambda s: None)
     a, b = strip_timing(res), strip_timing(again)
     a["config"].pop("workers"), b["config"].pop("workers")
     a["environment"].pop("workers"), b["environment"].pop("workers")
-    # the noise budget (a diagnostic: render noise against sensor noise, rendered in this process)
-    # differed between two runs in one pytest process after this round's merges (cause not found);
-    # every ratio is held to 0.1 %, its verdicts and everything else of the study exactly
-    nb_a, nb_b = a.pop("noise_budget"), b.pop("noise_budget")
-    assert a == b
-    assert nb_a.keys() == nb_b.keys()
-    for dom in nb_a:
-        assert nb_a[dom].keys() == nb_b[dom].keys()
-        for name, row in nb_a[dom].items():
-            other = nb_b[dom][name]
-            assert row["ok"] == other["ok"]
-            for key, v in row.items():
-                if isinstance(v, float):
-                    assert other[key] == pytest.approx(v, rel=1e-3), (dom, name, key)
+    # compared as study.json stores them: a noise figure with no pixels to measure (NaN, e.g. the
+    # phase of the projector-off SceneFlow analogue) is null there, and NaN != NaN in a dict
+    assert json.loads(json_text(a)) == json.loads(json_text(b))
     models = sorted(out.glob("runs/*/r*/model_final.pth"))
     stamps = [(p, p.stat().st_mtime_ns) for p in models]
     resumed = run_study(tiny(1), out, progress=False, log=lambda s: None)
     assert all(r.get("rendered_now", 0) == 0 for r in resumed["renders"].values())
-    assert strip_timing(resumed)["scores"] == strip_timing(res)["scores"]
+    assert json.loads(json_text(strip_timing(resumed)["scores"])) == json.loads(json_text(strip_timing(res)["scores"]))
     assert models and all(p.stat().st_mtime_ns == t for p, t in stamps)
 
 
