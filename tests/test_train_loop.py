@@ -84,6 +84,33 @@ def test_aligned_upsampling_puts_each_sample_at_its_pixel():
     assert shifted[0, 0, 0, 10].item() == pytest.approx(8.5)
 
 
+class _FixedScores(torch.nn.Module):
+    """An aggregation stand-in returning given [1, L, h, w] scores."""
+
+    def __init__(self, scores: torch.Tensor) -> None:
+        super().__init__()
+        self.scores = scores
+
+    def forward(self, vol, feat):
+        return self.scores
+
+
+@pytest.mark.parametrize("full_res", [False, True])
+def test_forward_puts_each_level_at_its_pixel(full_res):
+    """Through ``forward``: scores peaked at 4-px level j in 1/4-resolution column j (a disparity
+    ramp d = x, exact on the 1/4 grid) give d = 4 j at pixel 4 j and 4 j + 2 half-way, in both
+    regressions (``F.interpolate(align_corners=False)`` gave 4 j - 1.5: a 1.5 px shift)."""
+    m = SmallStereoNet(32, full_res_regression=full_res, refine=False)
+    levels = m.levels  # 8 levels, 8 columns at 1/4 resolution of a 32 px wide image
+    scores = torch.full((1, levels, 2, 8), -30.0)
+    for j in range(8):
+        scores[0, j, :, j] = 30.0
+    m.aggregation = _FixedScores(scores)
+    d = m(torch.rand(1, 3, 8, 32) * 255, torch.rand(1, 3, 8, 32) * 255)[0, 0]
+    x = torch.arange(0, 29, 2)
+    assert torch.allclose(d[:, x], x.float().expand(8, -1), atol=1e-3), d[0]
+
+
 def test_full_resolution_regression_is_not_quantised():
     """The 1-px levels of ``full_res_regression``: scores peaked at 4-px level l give 4 l exactly;
     equal scores at levels l and l + 1 give the linear-interpolation optimum 4 l + 2."""

@@ -29,7 +29,8 @@ The small network (``"small"``, :class:`SmallStereoNet`), about 0.2 M parameters
 3. cost aggregation (:data:`AGGREGATIONS`): by default a 2-D hourglass over the volume with the
    disparity levels as channels plus the left features (fast on a CPU); ``"3d"``: three 3x3x3
    conv layers (8 channels, one residual);
-4. soft-argmin over the D/4 levels, times 4, and bilinear upsampling to full resolution; with
+4. soft-argmin over the D/4 levels, times 4, and bilinear upsampling to full resolution (each
+   1/4-resolution sample at the pixel its convolutions centre it on, :func:`upsample_aligned`); with
    ``full_res_regression`` the scores are first interpolated to 1-px disparity levels (linearly
    along the disparity, bilinearly in the image, each 1/4-resolution sample at the pixel its
    convolutions centre it on: :func:`upsample_aligned`) and the soft-argmin runs at full resolution, as
@@ -301,6 +302,15 @@ class SmallStereoNet(nn.Module):
         elif self.refine_kind == "local":
             self.refine = LocalCostRefinement(refine_channels)
 
+    def regress(self, scores: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """[B, L, h, w] scores over the 4-px levels -> [B, 1, H, W] disparity in px at full
+        resolution ``size``; 1/4-resolution sample i sits at pixel 4 i in both branches
+        (:func:`upsample_aligned`), so a disparity edge or slope is not moved."""
+        if self.full_res_regression:
+            fine = torch.einsum("kl,blhw->bkhw", self.level_weights, scores)
+            return soft_argmin(upsample_aligned(fine, size, self.stride))
+        return upsample_aligned(soft_argmin(scores) * self.stride, size, self.stride)
+
     def forward(self, img1: torch.Tensor, img2: torch.Tensor) -> torch.Tensor:
         h, w = img1.shape[-2:]
         m = 2 * self.stride  # the 2-D hourglass halves 1/4 once more
@@ -312,12 +322,7 @@ class SmallStereoNet(nn.Module):
         f1, f2 = self.features(x1), self.features(x2)
         vol = groupwise_correlation_volume(f1, f2, self.levels, self.groups)
         scores = self.aggregation(vol, f1)  # [B, D/4, h/4, w/4]
-        if self.full_res_regression:
-            fine = torch.einsum("kl,blhw->bkhw", self.level_weights, scores)
-            disp = soft_argmin(upsample_aligned(fine, tuple(x1.shape[-2:]), self.stride))
-        else:
-            d4 = soft_argmin(scores)
-            disp = F.interpolate(d4 * self.stride, size=x1.shape[-2:], mode="bilinear", align_corners=False)
+        disp = self.regress(scores, (x1.shape[-2], x1.shape[-1]))
         if self.refine_kind == "image":
             disp = disp + self.refine(torch.cat([disp / self.max_disp, x1], 1))
         elif self.refine_kind in ("warp", "local"):
