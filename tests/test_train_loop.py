@@ -63,6 +63,33 @@ def test_correlation_volume_peaks_at_the_shift():
     assert (vol[0, :, :, :, 8:].mean((0, 2, 3)).argmax() == 3).item()
 
 
+@pytest.mark.parametrize("d_px", [7, 10, 13])
+def test_one_px_levels_match_at_any_integer_shift(d_px):
+    """``level_px=1``: right image = left shifted by d px (any d, not only multiples of the
+    stride). Through the model's own (random) feature extractor, level d pairs the same features
+    (``V / mean(f1_g ** 2)`` = 1 up to GroupNorm's image-wide statistics, which the shifted
+    border changes by a few %) where the receptive fields lie inside both images; every other
+    level is far below. The stride-4 volume has no such level for these d."""
+    torch.manual_seed(0)
+    x1 = torch.rand(1, 3, 32, 160) * 2 - 1
+    x2 = torch.empty_like(x1)
+    x2[..., :-d_px] = x1[..., d_px:]  # x_r = x_l - d
+    x2[..., -d_px:] = x1[..., -1:]
+    m = SmallStereoNet(32, level_px=1, refine=False)
+    with torch.no_grad():
+        f1, vol = m.cost_volume(x1, x2)
+        coarse = SmallStereoNet(32, refine=False)
+        coarse.features = m.features
+        _, v4 = coarse.cost_volume(x1, x2)
+    assert vol.shape == (1, m.groups, 32, 8, 40) and v4.shape == (1, m.groups, 8, 8, 40)
+    energy = (f1.view(1, m.groups, -1, 8, 40) ** 2).mean(2)[0, :, None, 3:5, 12:32]  # RF (~+-20 px) inside
+    ratio = vol[0, :, :, 3:5, 12:32] / energy
+    assert torch.allclose(ratio[:, d_px], torch.ones(()), atol=0.05)
+    others = [k for k in range(32) if k != d_px]
+    assert ratio[:, others].mean((0, 2, 3)).max() < 0.85
+    assert (v4[0, :, :, 3:5, 12:32] / energy).mean((0, 2, 3)).max() < 0.85
+
+
 def test_warp_reproduces_a_shifted_image():
     # right image = left shifted left by d: seen from the left view it is the left image again
     left = torch.rand(1, 3, 6, 40)
@@ -109,6 +136,42 @@ def test_forward_puts_each_level_at_its_pixel(full_res):
     d = m(torch.rand(1, 3, 8, 32) * 255, torch.rand(1, 3, 8, 32) * 255)[0, 0]
     x = torch.arange(0, 29, 2)
     assert torch.allclose(d[:, x], x.float().expand(8, -1), atol=1e-3), d[0]
+
+
+class _GroupUnitFeatures(torch.nn.Module):
+    """Features scaled to unit length within each correlation group: a group's correlation is
+    then at most 1 / (C/G), reached where the two features are equal (Cauchy-Schwarz)."""
+
+    def __init__(self, features: torch.nn.Module, groups: int) -> None:
+        super().__init__()
+        self.features, self.groups = features, groups
+
+    def forward(self, x):
+        f = self.features(x)
+        b, c, h, w = f.shape
+        return torch.nn.functional.normalize(f.view(b, self.groups, -1, h, w), dim=2).view(b, c, h, w)
+
+
+@pytest.mark.parametrize("full_res", [False, True])
+def test_volume_skip_alone_recovers_a_constant_shift(full_res):
+    """An aggregation that outputs nothing (zero scores): with ``volume_skip`` the soft-argmin
+    over the 1-px volume's own correlations (unit features: the matching level is the largest)
+    gives the shift d = 7 px of a right image = left shifted, in the interior; without it, the
+    uniform distribution's mean (15.5 px over levels 0..31)."""
+    torch.manual_seed(0)
+    x1 = torch.rand(1, 3, 32, 160) * 255
+    x2 = torch.empty_like(x1)
+    x2[..., :-7] = x1[..., 7:]
+    x2[..., -7:] = x1[..., -1:]
+    m = SmallStereoNet(32, level_px=1, volume_skip=2e3, refine=False, full_res_regression=full_res)
+    m.features = _GroupUnitFeatures(m.features, m.groups)
+    m.aggregation = _FixedScores(torch.zeros(1, 32, 8, 40))
+    with torch.no_grad():
+        d = m(x1, x2)[0, 0, 12:20, 48:128]
+        m.volume_gain = None
+        flat = m(x1, x2)[0, 0, 12:20, 48:128]
+    assert torch.allclose(d, torch.full_like(d, 7.0), atol=0.05), (d.min(), d.max())
+    assert torch.allclose(flat, torch.full_like(flat, 15.5), atol=0.05)
 
 
 def test_full_resolution_regression_is_not_quantised():

@@ -25,11 +25,15 @@ time, then ``MODELS.add("igev", make_igev)``.
 The small network (``"small"``, :class:`SmallStereoNet`), about 0.2 M parameters:
 
 1. a shared feature extractor to 1/4 resolution (two stride-2 convs, residual blocks, C = 32);
-2. a group-wise correlation cost volume (G = 4 groups) over D/4 disparity levels;
+2. a group-wise correlation cost volume (G = 4 groups) over D/4 disparity levels, 4 px apart;
+   with ``level_px=1`` over D levels 1 px apart (:func:`phased_correlation_volume`: the right
+   features also computed on the right image shifted by 1, 2 and 3 px, so that every level pairs
+   features computed on the same sampling phase of the surface in both views);
 3. cost aggregation (:data:`AGGREGATIONS`): by default a 2-D hourglass over the volume with the
    disparity levels as channels plus the left features (fast on a CPU); ``"3d"``: three 3x3x3
-   conv layers (8 channels, one residual);
-4. soft-argmin over the D/4 levels, times 4, and bilinear upsampling to full resolution (each
+   conv layers (8 channels, one residual); with ``volume_skip`` the volume itself (mean over
+   the groups, times a learned gain) is added to the scores;
+4. soft-argmin over the levels, times their spacing, and bilinear upsampling to full resolution (each
    1/4-resolution sample at the pixel its convolutions centre it on, :func:`upsample_aligned`); with
    ``full_res_regression`` the scores are first interpolated to 1-px disparity levels (linearly
    along the disparity, bilinearly in the image, each 1/4-resolution sample at the pixel its
@@ -119,6 +123,44 @@ def groupwise_correlation_volume(f1: torch.Tensor, f2: torch.Tensor, num_levels:
             vol[:, :, 0] = (a * r).mean(2)
         elif d < w:
             vol[:, :, d, :, d:] = (a[..., d:] * r[..., :-d]).mean(2)
+    return vol
+
+
+def phased_correlation_volume(f1: torch.Tensor, f2: dict[int, torch.Tensor], num_levels: int, level_px: int,
+                              stride: int, groups: int) -> torch.Tensor:
+    """Group-wise correlation at a disparity step finer than the feature stride.
+
+    ``V[b, g, k, y, i] = <f1_g(i), f2[p]_g(i - q)> / (C/G)`` with ``k level_px = q stride + p``:
+    ``f2[p]`` holds the features of the right image shifted right by ``p`` px (its column i
+    centred on right pixel ``stride i - p``), so level k pairs the left feature centred on pixel
+    ``stride i`` with the right one centred on ``stride i - k level_px``, a disparity of exactly
+    ``k level_px`` px on the same sampling phase of the image in both views. With stride-4
+    features alone (:func:`groupwise_correlation_volume`) a disparity between two multiples of 4
+    compares features whose receptive fields sit up to 2 px apart on the surface, which a
+    texture of ~3 px cells decorrelates.
+
+    Parameters
+    ----------
+    f1
+        [B, C, h, w] left features.
+    f2
+        phase p (px, 0 <= p < stride) -> [B, C, h, w] features of the right image shifted by p.
+
+    Returns
+    -------
+    [B, G, num_levels, h, w]; zero where ``i - q`` falls outside the right image.
+    """
+    b, c, h, w = f1.shape
+    cg = c // groups
+    a = f1.view(b, groups, cg, h, w)
+    vol = f1.new_zeros(b, groups, num_levels, h, w)
+    for k in range(num_levels):
+        q, p = divmod(k * level_px, stride)
+        r = f2[p].view(b, groups, cg, h, w)
+        if q == 0:
+            vol[:, :, k] = (a * r).mean(2)
+        elif q < w:
+            vol[:, :, k, :, q:] = (a[..., q:] * r[..., :-q]).mean(2)
     return vol
 
 
@@ -262,18 +304,33 @@ class SmallStereoNet(nn.Module):
         Width of the ``"warp"`` refinement.
     full_res_regression
         Soft-argmin over 1-px levels at full resolution (see the module docstring, step 4).
+    level_px
+        Disparity step of the cost volume's levels, px: 4 (the feature stride: one level per
+        1/4-resolution column, :func:`groupwise_correlation_volume`) or 1 or 2
+        (:func:`phased_correlation_volume`: the right features are also computed on the right
+        image shifted by 1, 2, 3 px, so level k compares the left feature at pixel 4 i with a
+        right feature computed at exactly pixel 4 i - k px).
+    volume_skip
+        Non-zero: the volume's mean over the groups, times a learned gain initialised to this
+        value, is added to the aggregation's scores, so the soft-argmin sees the matching cost
+        of each level directly from the first step (the 2-D aggregation mixes all levels in its
+        channels and must otherwise learn that level k of its input is level k of its output).
+        0: no such path (and no parameter: older checkpoints load unchanged).
     """
 
     stride = 4
 
     def __init__(self, max_disp: int = 96, channels: int = 32, groups: int = 4, aggregation: str = "2d",
                  agg_channels: int | None = None, refine: bool | str = True, refine_channels: int = 24,
-                 full_res_regression: bool = False) -> None:
+                 full_res_regression: bool = False, level_px: int = 4, volume_skip: float = 0.0) -> None:
         super().__init__()
         if max_disp < self.stride:
             raise ValueError(f"max_disp must be >= {self.stride}, got {max_disp}")
+        if level_px not in (1, 2, 4):
+            raise ValueError(f"level_px must be 1, 2 or 4 (a divisor of the stride 4), got {level_px!r}")
         self.max_disp = int(max_disp)
-        self.levels = -(-self.max_disp // self.stride)
+        self.level_px = int(level_px)
+        self.levels = -(-self.max_disp // self.level_px)
         self.groups = groups
         self.features = FeatureExtractor(channels)
         agg = AGGREGATIONS.get_method(aggregation, key="model_kwargs.aggregation")
@@ -286,14 +343,15 @@ class SmallStereoNet(nn.Module):
         if self.full_res_regression:
             # linear interpolation along the disparity: level k (px) of the 1-px volume from
             # levels k // 4 and k // 4 + 1 of the 4-px one (k = 4l is level l exactly)
-            n = self.stride * (self.levels - 1) + 1
+            n = self.level_px * (self.levels - 1) + 1
             w = torch.zeros(n, self.levels)
             for k in range(n):
-                lo, f = divmod(k, self.stride)
-                w[k, lo] += 1.0 - f / self.stride
+                lo, f = divmod(k, self.level_px)
+                w[k, lo] += 1.0 - f / self.level_px
                 if f:
-                    w[k, lo + 1] += f / self.stride
+                    w[k, lo + 1] += f / self.level_px
             self.register_buffer("level_weights", w, persistent=False)
+        self.volume_gain = nn.Parameter(torch.tensor(float(volume_skip))) if volume_skip else None
         self.refine: nn.Module | None = None
         if self.refine_kind == "image":
             self.refine = nn.Sequential(_conv(4, 16), _conv(16, 16), nn.Conv2d(16, 1, 3, 1, 1))
@@ -302,6 +360,20 @@ class SmallStereoNet(nn.Module):
         elif self.refine_kind == "local":
             self.refine = LocalCostRefinement(refine_channels)
 
+    def cost_volume(self, x1: torch.Tensor, x2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised [B, 3, H, W] images (H, W multiples of the stride) -> the left features
+        [B, C, H/4, W/4] and the volume [B, G, levels, H/4, W/4], level k = ``k level_px`` px."""
+        if self.level_px == self.stride:
+            f1, f2 = self.features(x1), self.features(x2)
+            return f1, groupwise_correlation_volume(f1, f2, self.levels, self.groups)
+        # the right features at every sub-stride phase the levels need, in one batch
+        phases = sorted({(k * self.level_px) % self.stride for k in range(self.levels)})
+        b = x1.shape[0]
+        shifted = [F.pad(x2, (p, 0, 0, 0), mode="replicate")[..., :x2.shape[-1]] for p in phases]
+        f = self.features(torch.cat([x1, *shifted], 0))
+        f2 = {p: f[(i + 1) * b:(i + 2) * b] for i, p in enumerate(phases)}
+        return f[:b], phased_correlation_volume(f[:b], f2, self.levels, self.level_px, self.stride, self.groups)
+
     def regress(self, scores: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """[B, L, h, w] scores over the 4-px levels -> [B, 1, H, W] disparity in px at full
         resolution ``size``; 1/4-resolution sample i sits at pixel 4 i in both branches
@@ -309,7 +381,7 @@ class SmallStereoNet(nn.Module):
         if self.full_res_regression:
             fine = torch.einsum("kl,blhw->bkhw", self.level_weights, scores)
             return soft_argmin(upsample_aligned(fine, size, self.stride))
-        return upsample_aligned(soft_argmin(scores) * self.stride, size, self.stride)
+        return upsample_aligned(soft_argmin(scores) * self.level_px, size, self.stride)
 
     def forward(self, img1: torch.Tensor, img2: torch.Tensor) -> torch.Tensor:
         h, w = img1.shape[-2:]
@@ -319,9 +391,10 @@ class SmallStereoNet(nn.Module):
         if ph or pw:  # pad right / bottom by replication; cropped off at the end
             x1 = F.pad(x1, (0, pw, 0, ph), mode="replicate")
             x2 = F.pad(x2, (0, pw, 0, ph), mode="replicate")
-        f1, f2 = self.features(x1), self.features(x2)
-        vol = groupwise_correlation_volume(f1, f2, self.levels, self.groups)
-        scores = self.aggregation(vol, f1)  # [B, D/4, h/4, w/4]
+        f1, vol = self.cost_volume(x1, x2)
+        scores = self.aggregation(vol, f1)  # [B, levels, h/4, w/4]
+        if self.volume_gain is not None:
+            scores = scores + self.volume_gain * vol.mean(1)
         disp = self.regress(scores, (x1.shape[-2], x1.shape[-1]))
         if self.refine_kind == "image":
             disp = disp + self.refine(torch.cat([disp / self.max_disp, x1], 1))
