@@ -98,11 +98,12 @@ class StudyConfig:
         Fixed training length (the one-cycle schedule anneals over exactly it, the final model
         is kept) and :class:`~synth.train.loop.TrainConfig` fields shared by every run. Quick:
         the small network with the 1-px cost volume and its direct path to the scores
-        (``level_px=1``, ``volume_skip=10``); without them it did not match at all (its output
-        did not move when the right image was shifted: d pred / d shift 0.003 after 300 steps)
-        and its in-domain "bias" of -0.3 to -0.55 px on the far wall was the training walls'
-        disparity prior (600 steps, 21 source images, seed 0, PPN: EPE 2.28 -> 1.68 px,
-        bad-1 40.1 -> 17.4 % against SGBM's 2.60 / 20.9; wall median error -0.44 -> +0.01 px).
+        (``level_px=1``, ``volume_skip=10``) on full-width 64x160 crops; without the two it did
+        not match at all (its output did not move when the right image was shifted: d pred /
+        d shift -0.004) and its in-domain "bias" of -0.3 to -0.55 px on the far wall was the
+        training walls' disparity prior (600 steps, 21 source / 8 test images, seed 0, PPN:
+        EPE 2.28 -> 1.41 px, bad-1 40.1 -> 14.9 % against SGBM's 2.60 / 20.9; wall median error
+        -0.44 -> -0.07 px; RGB: 2.45 / 38.3 -> 1.42 / 16.8 against 2.54 / 18.1).
     masks, workers, torch_threads, deterministic
         Masks of training and scoring; processes; torch threads per process (fixed, so that a
         run's arithmetic is the same on any machine load); ``torch.use_deterministic_algorithms``.
@@ -143,7 +144,7 @@ class StudyConfig:
     train_fraction: float = 0.8
     steps: int = 600
     train: dict[str, Any] = field(default_factory=lambda: {
-        "crop_hw": (64, 128), "batch": 4, "lr": 1e-3, "loss": "l1",
+        "crop_hw": (64, 160), "batch": 4, "lr": 1e-3, "loss": "l1",
         "model_kwargs": {"full_res_regression": True, "refine": True, "level_px": 1, "volume_skip": 10.0}})
     runs: tuple[str, ...] = tuple(TRAIN_RUNS)
     masks: str = "nocc+lit"
@@ -201,10 +202,10 @@ class StudyConfig:
 
 
 #: Presets of ``synth study --mode``. quick: this 2-core CPU machine, meant for <= 30 min, but
-#: with the samples per pixel of the noise budget it costs about 6,600 CPU s (estimated from the
-#: measured cost of one sample: source 11 CPU s, ablation 27; one training step 0.28 CPU s with
-#: the 1-px cost volume, ``level_px=1``, 0.17 with the 4-px one): about 55 min on 2 quiet cores
-#: (about 38 min at 3 seeds x 300 steps); gpu: one GPU, <= 15 min by
+#: with the samples per pixel of the noise budget it costs about 7,200 CPU s (estimated from the
+#: measured cost of one sample: source 11 CPU s, ablation 27; one training step 0.32 CPU s with
+#: the 1-px cost volume, ``level_px=1``, on 64x160 crops, 0.17 with the 4-px one on 64x128):
+#: about 60 min on 2 quiet cores (about 40 min at 3 seeds x 300 steps); gpu: one GPU, <= 15 min by
 #: design (not measured: no GPU was lent); full: a GPU node, the paper's scale.
 STUDY_MODES: dict[str, StudyConfig] = {
     "quick": StudyConfig(),
