@@ -314,6 +314,12 @@ camera:
     # 'lit_median': the largest fraction of the metering region whose mean signal may reach full
     # scale (the highlight limit; shot noise adds a little).
     auto_exposure_max_saturated: 0.01
+    # Where the 'lit_median' highlight limit holds: 'output' (the default) in the raw frame and in
+    # the delivered 8-bit image, whose white balance and CCM gains clip a channel before the
+    # sensor does (each metered pixel's developed channels predicted from its noise-free signal;
+    # measured before: 2-7 % of the lit pixels of im*.png clipped at a raw limit of 1 %), or 'raw'
+    # (the sensor alone).
+    auto_exposure_highlight: output
     # Auto gain: when the metered exposure exceeds the cap exposure_s, the analogue gain rises up
     # to this factor (4 = 12 dB, the default; the acA1920-40gc allows 24 dB) so that the metered
     # level is reached at the cap, as a machine-vision camera's gain auto after its exposure auto;

@@ -290,3 +290,86 @@ def test_the_pair_chooses_the_led_current_the_native_pitch_sensor_would_choose()
     alone = develop_camera(prims.sum(0), amb, setup, PpnConfig(), "D65", np.random.default_rng(0), prims)
     assert 0.0 < led < 1.0
     assert alone.info["sensor"]["projector_led_scale"] == pytest.approx(led, rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# The highlight limit holds in the delivered 8-bit image (the ISP's white balance and CCM)
+# --------------------------------------------------------------------------------------------
+
+
+def _blocky_log_uniform(shape_blocks=(12, 15), block=8, decades=2.0, seed=0) -> np.ndarray:
+    """A neutral [H, W] rate of constant 8x8 blocks, log-uniform over ``decades`` (each block one
+    value), so that the bilinear demosaic is exact inside a block."""
+    rng = np.random.default_rng(seed)
+    n = shape_blocks[0] * shape_blocks[1]
+    vals = 1.0e5 * np.power(10.0, decades * (np.arange(n) + 0.5) / n)
+    rng.shuffle(vals)
+    return np.kron(vals.reshape(shape_blocks), np.ones((block, block)))
+
+
+@pytest.mark.parametrize("highlight", ["output", "raw"])
+def test_the_highlight_limit_holds_in_the_delivered_8bit_image(highlight):
+    """A white balance with an R gain of 2 clips the 8-bit output's R where the raw R is at half
+    scale. The 'output' highlight limit puts the (1 - max_saturated) quantile of the pixels'
+    developed maximum channel at the 8-bit clip: t = clip·FS / (2 q), and the lit pixels of
+    im*.png clipped in any channel are at most max_saturated (plus the demosaic's block edges);
+    the 'raw' limit (the sensor alone) exposes twice as long and clips several times as many."""
+    from synth.camera.config import IspConfig
+    from synth.camera.isp import isp_clip_matrix, process_raw
+
+    rate = _blocky_log_uniform()  # e-/s at an etendue of 1
+    isp = IspConfig(white_balance="fixed", wb_gains=(2.0, 1.0, 1.0), ccm="identity", tone="linear", demosaic="bilinear")
+    cfg = quiet(auto_exposure_target=0.45, auto_exposure_max_saturated=0.05, auto_exposure_highlight=highlight,
+                mosaic_pitch="binned")
+    clip = isp_clip_matrix(isp, "D65")
+    assert np.allclose(clip(np.ones((4, 3))), np.diag([2.0, 1.0, 1.0]) / (254.5 / 255), rtol=1e-4)
+    raw, info = simulate_raw(_image(rate, rate.shape), None, cfg, None, 1.0, lambda r: r, output_clip=clip)
+    q = np.quantile(rate, 0.95)
+    t = info["exposure_s_used"]
+    fs = cfg.full_scale_e
+    if highlight == "output":
+        assert t == pytest.approx((254.5 / 255) * fs / (2.0 * q), rel=2e-3)
+    else:
+        assert t == pytest.approx(fs / q, rel=2e-3)
+    rgb_u8, _, _ = process_raw(raw, cfg, isp, "D65")
+    clipped = float(np.mean((rgb_u8 == 255).any(axis=2)))
+    if highlight == "output":
+        assert clipped <= 0.05 + 0.02
+    else:
+        assert clipped > 0.15
+    assert info["usability"]["saturated_fraction"] == pytest.approx(0.0 if highlight == "output" else 0.05, abs=0.02)
+
+
+def test_usability_of_the_8bit_image_from_meta_or_from_the_files(tmp_path):
+    """The 8-bit image's figures: from meta.json (isp.usability) where written, else from im{i}.png and
+    mask{i}lit.png; an image clipped in the 8-bit output but not in the raw frame is named saturated."""
+    import json
+
+    import cv2
+
+    from synth.camera.isp import image_usability
+    from synth.dataset.usability_stats import usability_statistics
+
+    img = np.full((10, 20, 3), 100, np.uint8)
+    img[0, :5] = (255, 40, 40)  # 5 pixels with one channel clipped
+    lit = np.zeros((10, 20), bool)
+    lit[:5] = True  # 100 lit pixels, 5 of them clipped
+    use = image_usability(img, lit)
+    assert use == {"region": "lit", "pixels": 100, "median_level": pytest.approx(100 / 255), "saturated_fraction": 0.05}
+    _fake_sample(tmp_path, 0, 0.40, 0.001, 2 / 240)  # raw fine, no isp record: read from the files
+    d = tmp_path / "samples" / "000000"
+    for i in (0, 1):
+        cv2.imwrite(str(d / f"im{i}.png"), img[..., ::-1])
+        cv2.imwrite(str(d / f"mask{i}lit.png"), lit.astype(np.uint8) * 255)
+    _fake_sample(tmp_path, 1, 0.40, 0.001, 2 / 240)
+    meta = json.loads((tmp_path / "samples" / "000001" / "meta.json").read_text())
+    for cam in meta["cameras"]:
+        cam["isp"] = {"usability": {"region": "lit", "pixels": 100, "median_level": 0.3, "saturated_fraction": 0.0}}
+    (tmp_path / "samples" / "000001" / "meta.json").write_text(json.dumps(meta))
+    st = usability_statistics(tmp_path)
+    c0, c1 = st["samples"][0]["cameras"][0], st["samples"][1]["cameras"][0]
+    assert c0["output_saturated_lit_fraction"] == 0.05 and c0["output_median_lit_level"] == pytest.approx(100 / 255)
+    assert c1["output_saturated_lit_fraction"] == 0.0 and c1["output_median_lit_level"] == 0.3
+    sat = [w for w in st["warnings"] if "saturated" in w]
+    assert len(sat) == 1 and "000000/cam0" in sat[0] and "000001" not in sat[0]
+    assert st["summary"]["output_median_lit_level_ge_0p25"] == 1.0

@@ -73,6 +73,11 @@ class SensorConfig(StrictModel):
     auto_exposure_max_saturated: float = Field(
         0.01, ge=0, lt=0.5, description="'lit_median': the largest fraction of the metering region whose mean "
         "signal may reach full scale (the highlight limit; shot noise adds a little).")
+    auto_exposure_highlight: Literal["output", "raw"] = Field(
+        "output", description="Where the 'lit_median' highlight limit holds: 'output' (the default) in the raw "
+        "frame and in the delivered 8-bit image, whose white balance and CCM gains clip a channel before the "
+        "sensor does (each metered pixel's developed channels predicted from its noise-free signal; measured "
+        "before: 2-7 % of the lit pixels of im*.png clipped at a raw limit of 1 %), or 'raw' (the sensor alone).")
     auto_gain_max: float = Field(
         4.0, ge=1.0, le=64.0, description="Auto gain: when the metered exposure exceeds the cap exposure_s, the "
         "analogue gain rises up to this factor (4 = 12 dB, the default; the acA1920-40gc allows 24 dB) so that the "

@@ -429,6 +429,55 @@ def u8_to_linear(img: npt.NDArray[Any], tone: str = "srgb", gamma: float = 2.2) 
 # ------------------------------------------------------------------------------------------
 
 
+def image_usability(rgb_u8: U8Array, region_mask: np.ndarray | None = None) -> dict[str, Any]:
+    """How usable the delivered 8-bit image is over a region (the lit pixels; None or empty: the
+    frame): the median of its channel values as a fraction of 255 (``median_level``) and the
+    fraction of its pixels that read 255 in any channel (``saturated_fraction``)."""
+    img = np.asarray(rgb_u8)
+    region = None if region_mask is None or not np.any(region_mask) or np.shape(region_mask) != img.shape[:2] else region_mask
+    v = img.reshape(-1, img.shape[-1]) if region is None else img[np.asarray(region, bool)]
+    if not v.size:
+        return {"region": "frame", "pixels": 0, "median_level": float("nan"), "saturated_fraction": float("nan")}
+    return {"region": "frame" if region is None else "lit", "pixels": int(v.shape[0]),
+            "median_level": float(np.median(v)) / 255.0,
+            "saturated_fraction": float(np.count_nonzero((v == 255).any(axis=1)) / v.shape[0])}
+
+
+def isp_output_matrix(isp_cfg: IspConfig, illuminant: Illuminant, rgb: F32Array) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """(M = CCM · diag(WB gains), the gains, the CCM's info): the linear map from the demosaiced
+    raw RGB (1.0 = raw full scale) to the ISP's linear output. ``rgb`` [..., 3]: the image the
+    white balance sees (only ``grey_world`` looks at it)."""
+    gains = np.asarray(
+        WHITE_BALANCES.get_method(isp_cfg.white_balance, key="isp.white_balance")(rgb, isp_cfg, illuminant),
+        dtype=np.float64,
+    )
+    ccm, ccm_info = CCMS.get_method(isp_cfg.ccm, key="isp.ccm")(isp_cfg, illuminant)
+    return ccm @ np.diag(gains), gains, ccm_info
+
+
+def isp_clip_level(isp_cfg: IspConfig) -> float:
+    """The linear output value (1.0 = raw full scale) from which the 8-bit image reads 255: the
+    tone curve's inverse of 254.5/255, divided by the exposure scale."""
+    tone = TONE_CURVES.get_method(isp_cfg.tone, key="isp.tone")
+    return float(tone.inverse(np.float64(254.5 / 255.0), isp_cfg.gamma)) / isp_cfg.exposure_scale
+
+
+def isp_clip_matrix(isp_cfg: IspConfig, illuminant: Illuminant) -> Callable[[np.ndarray], np.ndarray]:
+    """For the auto exposure's highlight limit on the delivered image
+    (``sensor.auto_exposure_highlight: output``): ``rgb [N, 3] -> C`` (3x3) such that a pixel whose
+    raw channels are ``r`` (fractions of the raw full scale) reads 255 in some channel of the 8-bit
+    image where ``max_o (C r)_o >= 1``: ``C = M / clip level`` (:func:`isp_output_matrix`,
+    :func:`isp_clip_level`). ``rgb``: the metered pixels' noise-free signal, what a ``grey_world``
+    white balance would see."""
+    level = isp_clip_level(isp_cfg)
+
+    def clip(rgb: np.ndarray) -> np.ndarray:
+        m, _, _ = isp_output_matrix(isp_cfg, illuminant, np.asarray(rgb, np.float64).reshape(1, -1, 3))
+        return m / level
+
+    return clip
+
+
 def process_raw(
     raw_u16: U16Array,
     sensor_cfg: SensorConfig,
@@ -475,14 +524,7 @@ def process_raw(
 
     rgb, demosaic_info = demosaic(raw_b, sensor_cfg.bayer_pattern, full_scale, isp_cfg.demosaic)
 
-    gains = np.asarray(
-        WHITE_BALANCES.get_method(isp_cfg.white_balance, key="isp.white_balance")(
-            rgb, isp_cfg, illuminant_name
-        ),
-        dtype=np.float64,
-    )
-    ccm, ccm_info = CCMS.get_method(isp_cfg.ccm, key="isp.ccm")(isp_cfg, illuminant_name)
-    m = ccm @ np.diag(gains)
+    m, gains, ccm_info = isp_output_matrix(isp_cfg, illuminant_name, rgb)
     if not np.array_equal(m, np.eye(3)):
         h, w, _ = rgb.shape
         rgb = (rgb.reshape(-1, 3) @ m.T.astype(np.float32)).reshape(h, w, 3)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from synth.camera.isp import Illuminant, process_raw
+from synth.camera.isp import Illuminant, image_usability, isp_clip_matrix, process_raw
 from synth.camera.config import IspConfig
 from synth.camera.optics import optical_image, optics_plan, rectify
 from synth.camera.pitch import native_factor, native_to_render, render_to_native
@@ -169,7 +169,7 @@ def develop_camera(
     plan, lens, b = sensor_lens(setup, depth_m)
     gains = setup.primary_gains(start_phase)
     raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr / b**2, lens, primaries, gains,
-                               setup.exposure_quantum_s, meter_mask, led_scale)
+                               setup.exposure_quantum_s, meter_mask, led_scale, isp_clip_matrix(setup.isp, illuminant))
     s_info["colour_cycle"] = colour_cycle_record(setup, s_info["exposure_s_used"])
     s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch, "native_factor": b,
                         "pixel_pitch_um": setup.camera.pixel_pitch_um / b, "raw_shape": list(raw.shape),
@@ -181,6 +181,7 @@ def develop_camera(
     if b > 1:  # the user's area-downsampling of the native camera's output, then the rectification
         resample = functools.partial(_to_render_pitch, factor=b, then=resample)
     rgb_u8, linear, i_info = process_raw(raw, setup.sensor, setup.isp, illuminant, resample)
+    i_info["usability"] = image_usability(rgb_u8, meter_mask)
     if ppn_cfg.source == "image_u8":  # decode what the camera delivers, as a real capture
         p = ppn(rgb_u8, ppn_cfg.model_copy(update={"inverse_tone": setup.isp.tone, "gamma": setup.isp.gamma}))
         ppn_input = f"camera 8-bit image (im*.png), the ISP's {setup.isp.tone} tone curve inverted, rectified"
@@ -214,10 +215,12 @@ def colour_cycle_record(setup: CameraSetup, exposure_s: float) -> dict[str, Any]
 
 
 def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetup, meter_mask: np.ndarray | None = None,
-                     depth_m: np.ndarray | None = None) -> float:
+                     depth_m: np.ndarray | None = None, illuminant: Illuminant | None = None) -> float:
     """The projector LED current this camera's synchronised auto exposure needs
     (:func:`synth.camera.sensor.led_scale_for_quantum` on the optical images of the projector and
-    ambient light); 1 without auto exposure or an anti-flicker quantum."""
+    ambient light); 1 without auto exposure or an anti-flicker quantum. ``illuminant``: the ISP's
+    (for the highlight limit on the delivered image, ``auto_exposure_highlight: output``); None:
+    the raw frame's limit only."""
     from synth.camera.sensor import led_scale_for_quantum, passes_to_electrons
 
     q = setup.exposure_quantum_s
@@ -232,7 +235,8 @@ def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetu
         r = passes_to_electrons(p, a, per_second, setup.etendue_m2_sr / b**2)
         return r if lens is None else lens(r)
 
-    return led_scale_for_quantum(image(proj, None), image(None, amb), setup.sensor, q, meter_mask)
+    clip = None if illuminant is None else isp_clip_matrix(setup.isp, illuminant)
+    return led_scale_for_quantum(image(proj, None), image(None, amb), setup.sensor, q, meter_mask, clip)
 
 
 def develop_pair(
@@ -258,7 +262,8 @@ def develop_pair(
     phase = sequence_start_phase(sample_seed, setups[0].sequence)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        led = min(pool.map(lambda i: camera_led_scale(proj[i], amb[i], setups[i], meter_masks[i], depths[i]), range(2)))
+        led = min(pool.map(lambda i: camera_led_scale(proj[i], amb[i], setups[i], meter_masks[i], depths[i], illuminant),
+                           range(2)))
 
         def one(i: int) -> CameraImages:
             return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),

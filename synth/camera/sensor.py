@@ -395,6 +395,7 @@ def simulate_raw(
     exposure_quantum_s: float | None = None,
     meter_mask: np.ndarray | None = None,
     led_scale: float | None = None,
+    output_clip: OutputClipFn | None = None,
 ) -> tuple[U16Array, dict[str, Any]]:
     """Linear passes -> raw Bayer DN for one camera and one frame.
 
@@ -428,6 +429,10 @@ def simulate_raw(
         The projector's LED current (relative light, scales ``proj`` and ``primaries``); None:
         with auto exposure and a quantum, chosen here (:func:`led_scale_for_quantum`) so that one
         quantum is not longer than the metered exposure; else 1.
+    output_clip
+        Where the delivered 8-bit image clips (:func:`synth.camera.isp.isp_clip_matrix`, the ISP's
+        white balance and CCM): with ``auto_exposure_highlight: output`` the highlight limit holds
+        there as well as in the raw frame. None: the raw frame only.
 
     Returns
     -------
@@ -441,20 +446,20 @@ def simulate_raw(
         if cfg.auto_exposure and exposure_quantum_s is not None:
             led_scale = led_scale_for_quantum(lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr)) if proj is not None else None,
                                               lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr)) if amb is not None else None,
-                                              cfg, exposure_quantum_s, meter_mask)
+                                              cfg, exposure_quantum_s, meter_mask, output_clip)
     if led_scale != 1.0:
         k = np.float32(led_scale)
         proj = None if proj is None else np.asarray(proj, np.float32) * k
         primaries = None if primaries is None else np.asarray(primaries, np.float32) * k
     if optics is None and primary_gains is None:
         if cfg.auto_exposure:
-            cfg, metered = auto_exposed(proj, amb, cfg, etendue_m2_sr, exposure_quantum_s, meter_mask)
+            cfg, metered = auto_exposed(proj, amb, cfg, etendue_m2_sr, exposure_quantum_s, meter_mask, output_clip)
         e_rgb = passes_to_electrons(proj, amb, cfg, etendue_m2_sr)
     else:
         rate = passes_to_electrons(proj, amb, per_second, etendue_m2_sr)
         image = lens(rate)
         if cfg.auto_exposure:
-            cfg, metered = metered_exposure(image, cfg, exposure_quantum_s, meter_mask)
+            cfg, metered = metered_exposure(image, cfg, exposure_quantum_s, meter_mask, output_clip)
         if primary_gains is not None:
             if primaries is None:
                 raise ConfigError("simulate_raw: per-primary gains need the projector pass split by primary")
@@ -516,11 +521,13 @@ def metering_region(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarr
     return m
 
 
-MeteringFn = Callable[[np.ndarray, np.ndarray, SensorConfig], float]
-#: ``fn(rgb, channel, cfg) -> exposure_s``: the exposure (at the current gain, uncapped; inf without
-#: signal) that the rule chooses for the metered pixels' mean electron rates ``rgb`` [N, 3] (e-/s,
-#: after the channel crosstalk) whose Bayer channel is ``channel`` [N]; full scale is
-#: ``cfg.full_scale_e``.
+MeteringFn = Callable[[np.ndarray, np.ndarray, SensorConfig, "np.ndarray | None"], float]
+#: ``fn(rgb, channel, cfg, highlight) -> exposure_s``: the exposure (at the current gain, uncapped;
+#: inf without signal) that the rule chooses for the metered pixels' mean electron rates ``rgb``
+#: [N, 3] (e-/s, after the channel crosstalk) whose Bayer channel is ``channel`` [N]; full scale is
+#: ``cfg.full_scale_e``. ``highlight`` [N] (or None: each pixel's own channel): the rate at which
+#: each pixel first clips, its own raw channel or, for ``auto_exposure_highlight: output``, a channel
+#: of the delivered 8-bit image (:func:`highlight_rates`), in e-/s of the full scale.
 METERING_RULES: Registry[MeteringFn] = Registry("auto exposure metering rule")
 
 
@@ -529,18 +536,41 @@ def _time_for(fraction_e: float, rate: float) -> float:
 
 
 @METERING_RULES.register("percentile")
-def _meter_percentile(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig) -> float:
+def _meter_percentile(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig, highlight: np.ndarray | None = None) -> float:
     return _time_for(cfg.auto_exposure_target * cfg.full_scale_e, float(np.percentile(rgb, cfg.auto_exposure_percentile)))
 
 
 @METERING_RULES.register("lit_median")
-def _meter_lit_median(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig) -> float:
+def _meter_lit_median(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig, highlight: np.ndarray | None = None) -> float:
     """The median of the raw pixels (each its own Bayer channel) at ``auto_exposure_target`` of full
-    scale, but no longer than puts the ``1 - auto_exposure_max_saturated`` quantile at full scale."""
+    scale, but no longer than puts the ``1 - auto_exposure_max_saturated`` quantile of the pixels'
+    clipping rates (``highlight``; None: the raw pixels themselves) at full scale."""
     px = rgb[np.arange(rgb.shape[0]), channel].astype(np.float64)
     mid = _time_for(cfg.auto_exposure_target * cfg.full_scale_e, float(np.median(px)))
-    high = _time_for(cfg.full_scale_e, float(np.quantile(px, 1.0 - cfg.auto_exposure_max_saturated)))
+    hi = px if highlight is None else np.asarray(highlight, np.float64)
+    high = _time_for(cfg.full_scale_e, float(np.quantile(hi, 1.0 - cfg.auto_exposure_max_saturated)))
     return min(mid, high)
+
+
+#: ``rgb [N, 3] -> C`` (3x3): a pixel whose raw channels are ``r`` (fractions of the raw full scale)
+#: reads 255 in the delivered 8-bit image where ``max_o (C r)_o >= 1``
+#: (:func:`synth.camera.isp.isp_clip_matrix`).
+OutputClipFn = Callable[[np.ndarray], np.ndarray]
+
+
+def highlight_rates(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig, output_clip: OutputClipFn | None) -> np.ndarray | None:
+    """[N] the rate (e-/s, in units of ``cfg.full_scale_e``) at which each metered pixel first clips
+    (None: its own raw channel alone, ``auto_exposure_highlight: raw`` or no ISP given): the larger
+    of its own raw channel and, scaled to the raw full scale, the largest channel of its developed
+    output ``C r`` (the ISP's white balance and CCM can clip the 8-bit image before the sensor)."""
+    if output_clip is None or cfg.auto_exposure_highlight == "raw" or rgb.shape[0] == 0:
+        return None
+    own = rgb[np.arange(rgb.shape[0]), channel].astype(np.float64)
+    c = np.asarray(output_clip(rgb), np.float64)
+    # a raw channel at r e-/s is the fraction r·K / span of the ISP's full scale; in e-/s of full_scale_e
+    to_fs = cfg.gain_dn_per_e / (cfg.full_scale_dn - round(cfg.black_level_dn)) * cfg.full_scale_e
+    out = (rgb.astype(np.float64) @ c.T).max(axis=1) * to_fs
+    return np.maximum(own, out)
 
 
 def _metered_pixels(rate: np.ndarray, cfg: SensorConfig, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -553,7 +583,8 @@ def _rule(cfg: SensorConfig) -> MeteringFn:
 
 
 def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None = None,
-                     meter_mask: np.ndarray | None = None) -> tuple[SensorConfig, dict[str, Any]]:
+                     meter_mask: np.ndarray | None = None,
+                     output_clip: OutputClipFn | None = None) -> tuple[SensorConfig, dict[str, Any]]:
     """The config with the exposure (and gain) auto exposure chooses for a mean electron rate
     [H, W, 3] (e-/s, before the channel crosstalk) over the metering region ``meter_mask``:
 
@@ -565,9 +596,11 @@ def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None 
       ``q / t_m`` (recorded; the caller dims the projector first, :func:`led_scale_for_quantum`).
     """
     rgb, channel = _metered_pixels(rate, cfg, meter_mask)
-    t_m = _rule(cfg)(rgb, channel, cfg)
+    highlight = highlight_rates(rgb, channel, cfg, output_clip)
+    t_m = _rule(cfg)(rgb, channel, cfg, highlight)
     t = min(cfg.exposure_s, t_m)
     info: dict[str, Any] = {"rule": cfg.auto_exposure_metering, "metered_exposure_s": t_m if math.isfinite(t_m) else None,
+                            "highlight": "raw" if highlight is None else "output",
                             "exposure_s": t, "cap_s": cfg.exposure_s, "metered_px": int(channel.size)}
     if quantum_s is not None:
         n = max(1, math.floor(t / quantum_s + 1e-9))
@@ -587,7 +620,8 @@ def metered_exposure(rate: F32Array, cfg: SensorConfig, quantum_s: float | None 
 
 
 def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | None, cfg: SensorConfig,
-                          quantum_s: float, meter_mask: np.ndarray | None = None) -> float:
+                          quantum_s: float, meter_mask: np.ndarray | None = None,
+                          output_clip: OutputClipFn | None = None) -> float:
     """The LED current ``s`` (relative light of the projector, in [``auto_exposure_led_min``, 1])
     at which the metered exposure of ``s·P + A`` is one anti-flicker quantum: 1 where the full
     light already meters at least ``quantum_s``, else the largest ``s`` whose metered exposure is
@@ -605,7 +639,8 @@ def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | N
     rule = _rule(cfg)
 
     def t_of(s: float) -> float:
-        return rule(s * p + a, channel, cfg)
+        rgb = s * p + a
+        return rule(rgb, channel, cfg, highlight_rates(rgb, channel, cfg, output_clip))
 
     if t_of(1.0) >= quantum_s or proj_rate is None:
         return 1.0
@@ -625,7 +660,8 @@ def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | N
 
 
 def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float,
-                 quantum_s: float | None = None, meter_mask: np.ndarray | None = None) -> tuple[SensorConfig, dict[str, Any]]:
+                 quantum_s: float | None = None, meter_mask: np.ndarray | None = None,
+                 output_clip: OutputClipFn | None = None) -> tuple[SensorConfig, dict[str, Any]]:
     """:func:`metered_exposure` of the passes' mean electron rate (an ideal lens, no noise)."""
     return metered_exposure(passes_to_electrons(proj, amb, cfg.model_copy(update={"exposure_s": 1.0}), etendue_m2_sr), cfg,
-                            quantum_s, meter_mask)
+                            quantum_s, meter_mask, output_clip)

@@ -8,12 +8,17 @@ chose and what it gave, read from each sample's ``meta.json`` (``cameras[i].sens
   fraction of the range above the black level, and ``saturated_lit_fraction``: the lit pixels at
   full scale (``usability`` in meta.json; for datasets written before it, computed here from
   ``raw{i}.png`` and ``mask{i}lit.png``);
+* ``output_median_lit_level`` and ``output_saturated_lit_fraction``: the same over the delivered
+  8-bit image ``im{i}.png`` (the median channel value as a fraction of 255; the lit pixels that
+  read 255 in any channel, which the ISP's white balance and CCM can clip before the sensor does;
+  ``isp.usability`` in meta.json, else computed here from ``im{i}.png``);
 * ``ppn_valid_lit_fraction``: the PPN-valid pixels among the lit ones (``ppn.valid_fraction_lit``;
   the frame's ``valid_fraction`` for older datasets, marked so).
 
 Dataset level: a histogram of each over the samples, and warnings that name the dark samples
 (median lit level below ``dark_level``), the saturated ones (more than ``max_saturated`` of the lit
-pixels at full scale) and those exposed for less than one colour cycle.
+pixels at full scale in the raw frame or clipped in the 8-bit image) and those exposed for less
+than one colour cycle.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ USABILITY_KEYS: dict[str, tuple[str, tuple[float, float] | None]] = {
     "exposure_ms": ("ms", None),
     "median_lit_level": ("of full scale", (0.0, 1.0)),
     "saturated_lit_fraction": ("of lit px", None),
+    "output_median_lit_level": ("of 255", (0.0, 1.0)),
+    "output_saturated_lit_fraction": ("of lit px", None),
     "ppn_valid_lit_fraction": ("of lit px", (0.0, 1.0)),
     "projector_led_scale": ("LED current", None),
     "primary_gain_spread": ("max/min gain", None),
@@ -57,11 +64,22 @@ def _from_files(folder: Path, i: int, sensor: dict[str, Any]) -> dict[str, Any] 
     return raw_usability(raw, cfg, lit if lit.shape == raw.shape else None)
 
 
+def _output_from_files(folder: Path, i: int) -> dict[str, Any] | None:
+    from synth.camera.isp import image_usability
+    from synth.io import read_png
+
+    im_p, lit_p = folder / f"im{i}.png", folder / f"mask{i}lit.png"
+    if not (im_p.is_file() and lit_p.is_file()):
+        return None
+    return image_usability(read_png(im_p), read_png(lit_p) > 127)
+
+
 def camera_usability(folder: Path, meta: dict[str, Any], i: int) -> dict[str, Any]:
     """The usability record of camera ``i`` of one sample (see the module docstring)."""
     cam = meta.get("cameras", [{}, {}])[i] if len(meta.get("cameras", [])) > i else {}
     sensor, ppn = cam.get("sensor", {}), cam.get("ppn", {})
     use = sensor.get("usability") or _from_files(folder, i, sensor) or {}
+    out = (cam.get("isp") or {}).get("usability") or _output_from_files(folder, i) or {}
     gains = sensor.get("projector_primary_gains") or [1.0, 1.0, 1.0]
     cycle = sensor.get("colour_cycle")
     if cycle is None and "exposure_s_used" in sensor:
@@ -77,6 +95,8 @@ def camera_usability(folder: Path, meta: dict[str, Any], i: int) -> dict[str, An
         "median_lit_level": use.get("median_level"),
         "saturated_lit_fraction": use.get("saturated_fraction"),
         "level_region": use.get("region"),
+        "output_median_lit_level": out.get("median_level"),
+        "output_saturated_lit_fraction": out.get("saturated_fraction"),
         "ppn_valid_lit_fraction": ppn_lit if ppn_lit is not None else ppn.get("valid_fraction"),
         "ppn_valid_region": "lit" if ppn_lit is not None else "frame",
         "projector_led_scale": float(sensor.get("projector_led_scale", 1.0)),
@@ -117,22 +137,24 @@ def usability_statistics(root: str | Path, dark_level: float = DARK_LEVEL, max_s
         return [f"{r['sample']}/cam{i}" for r in rows for i, c in enumerate(r["cameras"]) if pred(c)]
 
     dark = names(lambda c: c["median_lit_level"] is not None and c["median_lit_level"] < dark_level)
-    sat = names(lambda c: c["saturated_lit_fraction"] is not None and c["saturated_lit_fraction"] > max_saturated)
+    sat = names(lambda c: max(c["saturated_lit_fraction"] or 0.0, c["output_saturated_lit_fraction"] or 0.0) > max_saturated)
     short = names(lambda c: c["below_one_cycle"])
     warnings = []
     if dark:
         warnings.append(f"{len(dark)} dark image(s), median lit pixel below {dark_level:g} of full scale: {', '.join(dark)}")
     if sat:
         warnings.append(f"{len(sat)} saturated image(s), more than {100 * max_saturated:g} % of the lit pixels at full "
-                        f"scale: {', '.join(sat)}")
+                        f"scale in the raw frame or at 255 in the 8-bit image: {', '.join(sat)}")
     if short:
         warnings.append(f"{len(short)} image(s) exposed for less than one colour cycle of the projector (the DLP "
                         f"sequence unbalances the primaries): {', '.join(short)}")
     levels = [c["median_lit_level"] for c in flat if c["median_lit_level"] is not None]
+    out_levels = [c["output_median_lit_level"] for c in flat if c["output_median_lit_level"] is not None]
     return {"samples": rows, "histograms": hist, "warnings": warnings,
             "thresholds": {"dark_level": dark_level, "max_saturated": max_saturated},
             "summary": {"images": len(flat),
                         "median_lit_level_ge_0p25": float(np.mean(np.asarray(levels) >= 0.25)) if levels else None,
+                        "output_median_lit_level_ge_0p25": float(np.mean(np.asarray(out_levels) >= 0.25)) if out_levels else None,
                         "dark": len(dark), "saturated": len(sat), "below_one_cycle": len(short)}}
 
 
@@ -142,14 +164,15 @@ def format_usability(stats: dict[str, Any], width: int = 30) -> str:
         return "-" if x is None else format(x, fmt)
 
     lines = ["usability (per sample and camera): exposure ms, LED current, gain, primaries' gains R/G/B, median lit "
-             "level, saturated lit fraction, PPN-valid lit fraction"]
+             "level and saturated lit fraction (raw | 8-bit image), PPN-valid lit fraction"]
     for r in stats["samples"]:
         for i, c in enumerate(r["cameras"]):
             g = "/".join(f"{x:.3f}" for x in c["primary_gains"])
             flag = "  BELOW ONE CYCLE" if c["below_one_cycle"] else ""
             lines.append(f"  {r['sample']} cam{i}: {f(c['exposure_ms'], '7.3f')} ms  LED {c['projector_led_scale']:.3f}  "
-                         f"gain {c['gain_factor']:.2f}  RGB {g}  median {f(c['median_lit_level'], '.3f')}  "
-                         f"sat {f(c['saturated_lit_fraction'], '.4f')}  PPN {f(c['ppn_valid_lit_fraction'], '.3f')}"
+                         f"gain {c['gain_factor']:.2f}  RGB {g}  median {f(c['median_lit_level'], '.3f')} | "
+                         f"{f(c['output_median_lit_level'], '.3f')}  sat {f(c['saturated_lit_fraction'], '.4f')} | "
+                         f"{f(c['output_saturated_lit_fraction'], '.4f')}  PPN {f(c['ppn_valid_lit_fraction'], '.3f')}"
                          f"{'' if c['ppn_valid_region'] == 'lit' else ' (frame)'}{flag}")
     for key, h in stats["histograms"].items():
         if not h["num"]:
