@@ -373,3 +373,18 @@ def test_usability_of_the_8bit_image_from_meta_or_from_the_files(tmp_path):
     sat = [w for w in st["warnings"] if "saturated" in w]
     assert len(sat) == 1 and "000000/cam0" in sat[0] and "000001" not in sat[0]
     assert st["summary"]["output_median_lit_level_ge_0p25"] == 1.0
+
+
+def test_the_8bit_clip_level_closed_form():
+    """The linear value from which the 8-bit image reads 255: 254.5/255 through the inverse tone
+    curve, over the exposure scale (linear: 0.99804; sRGB: ((254.5/255 + 0.055)/1.055)^2.4)."""
+    from synth.camera.config import IspConfig
+    from synth.camera.isp import isp_clip_level, linear_to_u8
+
+    assert isp_clip_level(IspConfig(tone="linear", exposure_scale=2.0)) == pytest.approx(254.5 / 255 / 2.0, rel=1e-9)
+    srgb = ((254.5 / 255 + 0.055) / 1.055) ** 2.4
+    assert isp_clip_level(IspConfig(tone="srgb")) == pytest.approx(srgb, rel=1e-9)
+    for tone in ("linear", "srgb"):
+        level = isp_clip_level(IspConfig(tone=tone, exposure_scale=1.5))
+        x = np.array([level * 0.999, level * 1.001], np.float32)
+        assert linear_to_u8(x, tone, 2.2, 1.5).tolist() == [254, 255]
