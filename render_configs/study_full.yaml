@@ -25,6 +25,11 @@ scene:
   texture_period_m: [0.01, 0.1]
 camera:
   sensor:
+    # the big-pixel sensor: the 2x2-binned pixel its sensor values describe. The native-pitch mosaic (the default since
+    # issue 20) would divide the light again among the native pixels of each render pixel
+    # (measured on the quick source with it: median lit pixel 0.4 % of full scale at the
+    # 50 ms cap and 4x gain) and develop every 160x100 image at 1920x1200
+    mosaic_pitch: binned
     saturation_e: 129600.0
     gain_dn_per_e: 0.03147376543209877
     dark_noise_e: 14.4

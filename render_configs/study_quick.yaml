@@ -46,6 +46,11 @@ scene:
   texture_period_m: [0.03, 0.15]
 camera:
   sensor:
+    # the big-pixel sensor: one native IMX249 pixel per render pixel, as above. The native-pitch mosaic (the default since
+    # issue 20) would divide the light again among the native pixels of each render pixel
+    # (measured on the quick source with it: median lit pixel 0.4 % of full scale at the
+    # 50 ms cap and 4x gain) and develop every 160x100 image at 1920x1200
+    mosaic_pitch: binned
     projector_gain: 0.006944444444444444
     ambient_level: 0.006944444444444444
     shot_noise: gaussian

@@ -514,7 +514,7 @@ def test_meta_records_the_optics_and_the_rectification_residual(optics_samples):
 def test_pinhole_model_adds_nothing_to_the_camera_stages():
     """The identity model: ``optics: {model: pinhole}`` develops a pass exactly as the sensor
     and ISP stages alone do (no optics call anywhere), bit for bit."""
-    from synth.camera.isp import process_raw
+    from synth.camera.isp import isp_clip_matrix, process_raw
     from synth.camera.config import IspConfig
     from synth.camera.pipeline import temporal_noise_rng
     from synth.camera.ppn import ppn_to_u8
@@ -526,7 +526,8 @@ def test_pinhole_model_adds_nothing_to_the_camera_stages():
     sensor = SensorConfig(auto_exposure=True, exposure_s=0.05, mosaic_pitch="binned")  # the sensor at the render pitch
     setup = CameraSetup(cam, pinhole(), sensor, IspConfig(), QE)
     got = develop_camera(proj, amb, setup, PpnConfig(), "D65", temporal_noise_rng(9, 0))
-    raw, _ = simulate_raw(proj, amb, sensor, temporal_noise_rng(9, 0), pixel_etendue_m2_sr(cam.pixel_pitch_um, 4.0, 0.9))
+    raw, _ = simulate_raw(proj, amb, sensor, temporal_noise_rng(9, 0), pixel_etendue_m2_sr(cam.pixel_pitch_um, 4.0, 0.9),
+                          output_clip=isp_clip_matrix(IspConfig(), "D65"))  # the highlight limit in the 8-bit image
     u8, lin, _ = process_raw(raw, sensor, IspConfig(), "D65")
     assert np.array_equal(got.raw_u16, raw) and np.array_equal(got.rgb_u8, u8) and np.array_equal(got.linear_rgb, lin)
     assert np.array_equal(got.ppn_u8, ppn_to_u8(ppn(lin, PpnConfig())))

@@ -412,3 +412,31 @@ def test_the_study_package_keeps_its_shape():
              and any(isinstance(n, ast.ImportFrom) and n.module == "synth.dataset.executors"
                      and any(a.name == "pool_map" for a in n.names) for n in ast.walk(f))}
     assert users == {"_map"}
+
+
+# --------------------------------------------------------------------------------------------
+# The study presets' camera: light and well scale together
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("preset", ["study_quick.yaml", "study_full.yaml"])
+def test_a_study_sensor_pixel_collects_the_light_its_full_well_describes(preset):
+    """The presets shrink the rig but keep the paper camera's physics: a sensor pixel of the
+    nominal camera collects the light of as many native IMX249 pixels (5.86 um, full well 32,400
+    e-) as its full well describes (quick: one; full: a 2x2 bin), so that the auto exposure lands
+    where the real camera's would. The sensor pixel's light is its etendue (the render pixel's over
+    the native factor b² of the mosaic) times ``projector_gain``."""
+    from synth.camera.sensor import pixel_etendue_m2_sr
+    from synth.config import load_config
+    from synth.data import preset_path
+    from synth.pipeline import GenerationContext
+    from synth.rig.lens import working_f_number
+
+    cfg = load_config(preset_path(preset))
+    setup = GenerationContext.build(cfg).camera_setups()[0]
+    s, o = setup.sensor, setup.optics
+    light = setup.etendue_m2_sr / setup.native_factor**2 * s.projector_gain
+    n = working_f_number(o.f_number, setup.camera.focal_length_mm, o.focus_distance_m) if o.thin_lens else o.f_number
+    one_native = pixel_etendue_m2_sr(setup.camera.native_pixel_pitch_um, n, o.transmittance)
+    assert s.ambient_level == s.projector_gain
+    assert light / one_native == pytest.approx(s.saturation_e / 32_400.0, rel=1e-6)
