@@ -50,9 +50,12 @@ demo: setup
 	rm -rf out/demo
 	$(VENV)/bin/synth generate --config render_configs/default.yaml --num $(DEMO_NUM) --out out/demo
 
+# the suite runs in TEST_WORKERS processes (pytest-xdist), each test file in one of them (its
+# module fixtures are built once); TEST_WORKERS=0 runs it in this process
+TEST_WORKERS ?= 2
 test: setup
 	$(VENV)/bin/ruff check synth tests
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 bench: setup
 	$(PY) -m synth.bench --out bench/results
