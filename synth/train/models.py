@@ -113,17 +113,8 @@ def groupwise_correlation_volume(f1: torch.Tensor, f2: torch.Tensor, num_levels:
     -------
     [B, G, num_levels, h, w]; zero where ``x - d`` falls outside the right image.
     """
-    b, c, h, w = f1.shape
-    cg = c // groups
-    a = f1.view(b, groups, cg, h, w)
-    r = f2.view(b, groups, cg, h, w)
-    vol = f1.new_zeros(b, groups, num_levels, h, w)
-    for d in range(num_levels):
-        if d == 0:
-            vol[:, :, 0] = (a * r).mean(2)
-        elif d < w:
-            vol[:, :, d, :, d:] = (a[..., d:] * r[..., :-d]).mean(2)
-    return vol
+    # one level per feature column: the phased volume with a single phase (k px = k columns)
+    return phased_correlation_volume(f1, {0: f2}, num_levels, 1, 1, groups)
 
 
 def phased_correlation_volume(f1: torch.Tensor, f2: dict[int, torch.Tensor], num_levels: int, level_px: int,
