@@ -157,7 +157,10 @@ def test_led_current_scales_the_emitted_light_linearly():
 
 def test_synchronised_simulate_raw_dims_the_leds_and_meters_one_cycle():
     """Too bright for one cycle: simulate_raw (led_scale None) dims the projector so that one
-    quantum meters the target; the raw median lands at the target."""
+    quantum meters the target; the raw median lands at the target. The same behind a lens (a
+    vignetting that halves the light at the right edge; the light is metered and integrated on the
+    lens's image, each pass through it once), with an ambient that leaves the projector most of
+    the target."""
     q = 1.0 / 240.0
     rng = np.random.default_rng(2)
     proj = (rng.uniform(0.9, 1.1, (60, 64, 3)) * 1e19).astype(np.float32)
@@ -167,6 +170,17 @@ def test_synchronised_simulate_raw_dims_the_leds_and_meters_one_cycle():
     assert 0 < info["projector_led_scale"] < 1
     assert info["usability"]["median_level"] == pytest.approx(0.45, abs=0.002)
     assert info["usability"]["saturated_fraction"] == 0.0
+
+    fall = np.linspace(1.0, 0.5, proj.shape[1], dtype=np.float32)[None, :, None]
+    amb = (0.02 * proj).astype(np.float32)
+    raw, info = simulate_raw(proj, amb, cfg, None, ETENDUE, optics=lambda r: r * fall, exposure_quantum_s=q)
+    assert info["exposure_s_used"] == pytest.approx(q)
+    s = info["projector_led_scale"]
+    assert 0 < s < 1
+    assert info["usability"]["median_level"] == pytest.approx(0.45, abs=0.002)
+    ref, _ = simulate_raw(proj, amb, cfg.model_copy(update={"auto_exposure": False, "exposure_s": q}), None, ETENDUE,
+                          optics=lambda r: r * fall, led_scale=s)
+    assert np.abs(raw.astype(np.int32) - ref).max() <= 1  # the frame is s·P + A behind the lens
 
 
 def test_raw_usability_closed_form():

@@ -20,7 +20,7 @@ from synth.camera.optics import optical_image, optics_plan, rectify
 from synth.camera.pitch import native_factor, native_to_render, render_to_native
 from synth.camera.ppn import PpnResult, ppn, ppn_to_u8
 from synth.camera.config import PpnConfig
-from synth.camera.sensor import pixel_etendue_m2_sr, simulate_raw
+from synth.camera.sensor import OpticalRates, optical_rates, pixel_etendue_m2_sr, simulate_raw
 from synth.camera.config import SensorConfig
 from synth.rig.geometry import PinholeCamera
 from synth.rig.lens import CameraOpticsConfig, working_f_number
@@ -153,6 +153,7 @@ def develop_camera(
     depth_m: np.ndarray | None = None,
     meter_mask: np.ndarray | None = None,
     led_scale: float | None = None,
+    formed: OpticalRates | None = None,
 ) -> CameraImages:
     """One camera: linear passes (QE-weighted photon radiance, [H, W, 3], the ideal rectified
     image; ``primaries``: the projector pass split by primary, [3, H, W, 3]) -> optical image on
@@ -160,7 +161,9 @@ def develop_camera(
     RGB -> rectified -> PPN. ``depth_m``: the GT z-depth [H, W] (the defocus of ``defocus: depth``);
     ``meter_mask``: the auto exposure's metering region (the GT lit mask [H, W]; None: the frame);
     ``led_scale``: the projector's LED current (None: chosen for this camera alone, see
-    :func:`synth.camera.sensor.simulate_raw`; :func:`develop_pair` chooses it for both).
+    :func:`synth.camera.sensor.simulate_raw`; :func:`develop_pair` chooses it for both);
+    ``formed``: :func:`camera_optical_rates` of these passes when the caller has them (None:
+    formed here).
 
     PPN runs on the rectified linear output of the ISP (before the tone curve), which is where
     the three-step model I = a + b cos(φ + shift) holds, in the geometry the GT describes; with
@@ -169,7 +172,8 @@ def develop_camera(
     plan, lens, b = sensor_lens(setup, depth_m)
     gains = setup.primary_gains(start_phase)
     raw, s_info = simulate_raw(proj, amb, setup.sensor, rng, setup.etendue_m2_sr / b**2, lens, primaries, gains,
-                               setup.exposure_quantum_s, meter_mask, led_scale, isp_clip_matrix(setup.isp, illuminant))
+                               setup.exposure_quantum_s, meter_mask, led_scale, isp_clip_matrix(setup.isp, illuminant),
+                               formed)
     s_info["colour_cycle"] = colour_cycle_record(setup, s_info["exposure_s_used"])
     s_info["mosaic"] = {"pitch": setup.sensor.mosaic_pitch, "native_factor": b,
                         "pixel_pitch_um": setup.camera.pixel_pitch_um / b, "raw_shape": list(raw.shape),
@@ -214,29 +218,31 @@ def colour_cycle_record(setup: CameraSetup, exposure_s: float) -> dict[str, Any]
             "sync": setup.sensor.auto_exposure_sync if setup.sensor.auto_exposure else "fixed exposure"}
 
 
+def camera_optical_rates(proj: np.ndarray | None, amb: np.ndarray | None, setup: CameraSetup,
+                         depth_m: np.ndarray | None = None) -> OpticalRates:
+    """The optical images of one camera's two passes on its sensor (mean e-/s per pixel, at the
+    native pitch where the mosaic runs there; :func:`synth.camera.sensor.optical_rates` through
+    :func:`sensor_lens`): formed once and shared by the LED current and the frame."""
+    _, lens, b = sensor_lens(setup, depth_m)
+    return optical_rates(proj, amb, setup.sensor, setup.etendue_m2_sr / b**2, lens)
+
+
 def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetup, meter_mask: np.ndarray | None = None,
-                     depth_m: np.ndarray | None = None, illuminant: Illuminant | None = None) -> float:
+                     depth_m: np.ndarray | None = None, illuminant: Illuminant | None = None,
+                     formed: OpticalRates | None = None) -> float:
     """The projector LED current this camera's synchronised auto exposure needs
     (:func:`synth.camera.sensor.led_scale_for_quantum` on the optical images of the projector and
-    ambient light); 1 without auto exposure or an anti-flicker quantum. ``illuminant``: the ISP's
-    (for the highlight limit on the delivered image, ``auto_exposure_highlight: output``); None:
-    the raw frame's limit only."""
-    from synth.camera.sensor import led_scale_for_quantum, passes_to_electrons
+    ambient light, ``formed`` or :func:`camera_optical_rates`); 1 without auto exposure or an
+    anti-flicker quantum. ``illuminant``: the ISP's (for the highlight limit on the delivered
+    image, ``auto_exposure_highlight: output``); None: the raw frame's limit only."""
+    from synth.camera.sensor import led_scale_for_quantum
 
     q = setup.exposure_quantum_s
     if q is None or proj is None:
         return 1.0
-    _, lens, b = sensor_lens(setup, depth_m)
-    per_second = setup.sensor.model_copy(update={"exposure_s": 1.0})
-
-    def image(p: np.ndarray | None, a: np.ndarray | None) -> np.ndarray | None:
-        if p is None and a is None:
-            return None
-        r = passes_to_electrons(p, a, per_second, setup.etendue_m2_sr / b**2)
-        return r if lens is None else lens(r)
-
+    f = formed if formed is not None else camera_optical_rates(proj, amb, setup, depth_m)
     clip = None if illuminant is None else isp_clip_matrix(setup.isp, illuminant)
-    return led_scale_for_quantum(image(proj, None), image(None, amb), setup.sensor, q, meter_mask, clip)
+    return led_scale_for_quantum(f.proj, f.amb, setup.sensor, q, meter_mask, clip)
 
 
 def develop_pair(
@@ -252,7 +258,8 @@ def develop_pair(
 ) -> tuple[CameraImages, CameraImages]:
     """Both cameras, in two threads: numpy's random generators, OpenCV and most numpy kernels
     release the GIL, and each camera has its own generator, so the result does not depend on
-    the threading (same arrays as a sequential run). Both exposures start at the same phase of
+    the threading (same arrays as a sequential run). Each camera's passes go through its lens
+    once (:func:`camera_optical_rates`), for the LED current and the frame. Both exposures start at the same phase of
     the projector's colour sequence (:func:`sequence_start_phase`). One projector lights both
     cameras: its LED current is the lower of the two cameras' needs (:func:`camera_led_scale`),
     so that neither synchronised exposure is shorter than one quantum. ``meter_masks``: the
@@ -262,11 +269,12 @@ def develop_pair(
     phase = sequence_start_phase(sample_seed, setups[0].sequence)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        led = min(pool.map(lambda i: camera_led_scale(proj[i], amb[i], setups[i], meter_masks[i], depths[i], illuminant),
-                           range(2)))
+        formed = list(pool.map(lambda i: camera_optical_rates(proj[i], amb[i], setups[i], depths[i]), range(2)))
+        led = min(pool.map(lambda i: camera_led_scale(proj[i], amb[i], setups[i], meter_masks[i], depths[i], illuminant,
+                                                      formed[i]), range(2)))
 
         def one(i: int) -> CameraImages:
             return develop_camera(proj[i], amb[i], setups[i], ppn_cfg, illuminant, temporal_noise_rng(sample_seed, i),
-                                  primaries[i], phase, depths[i], meter_masks[i], led)
+                                  primaries[i], phase, depths[i], meter_masks[i], led, formed[i])
 
         return tuple(pool.map(one, range(2)))  # type: ignore[return-value]

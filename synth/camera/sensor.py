@@ -36,6 +36,7 @@ import functools
 import hashlib
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -383,6 +384,41 @@ OpticsFn = Callable[[F32Array], F32Array]
 electron rate [H, W, 3] of the ideal rectified image -> of the raw sensor."""
 
 
+@dataclass(frozen=True)
+class OpticalRates:
+    """The lens's images of the two passes' mean electron rates (e-/s per pixel of the sensor,
+    before the channel crosstalk), the projector's at LED current 1: what the auto exposure
+    meters and the frame integrates. The lens is linear in the light, so the image of
+    ``s·P + A`` is ``s·proj + amb``: each pass goes through the lens once per frame, however
+    often the exposure and the LED current are searched. None: no such light."""
+
+    proj: F32Array | None
+    amb: F32Array | None
+
+    def total(self, led_scale: float = 1.0) -> F32Array:
+        """The optical image of ``led_scale·P + A``."""
+        if self.proj is None:
+            assert self.amb is not None
+            return self.amb
+        out = self.proj if led_scale == 1.0 else self.proj * np.float32(led_scale)
+        return out if self.amb is None else out + self.amb
+
+
+def optical_rates(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float,
+                  optics: OpticsFn | None = None) -> OpticalRates:
+    """:class:`OpticalRates` of the two passes through the lens ``optics`` (None: an ideal lens).
+    A pass that is all zero (no ambient light) is not sent through the lens: its image is zero."""
+    if proj is None and amb is None:
+        raise ConfigError("optical_rates: give at least one of proj, amb")
+    per_second = cfg.model_copy(update={"exposure_s": 1.0})
+    lens = optics if optics is not None else (lambda r: r)
+    p = None if proj is None else lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr))
+    if amb is not None and p is not None and not np.any(amb):
+        return OpticalRates(p, np.zeros_like(p))
+    a = None if amb is None else lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr))
+    return OpticalRates(p, a)
+
+
 def simulate_raw(
     proj: FloatArray | None,
     amb: FloatArray | None,
@@ -396,6 +432,7 @@ def simulate_raw(
     meter_mask: np.ndarray | None = None,
     led_scale: float | None = None,
     output_clip: OutputClipFn | None = None,
+    formed: OpticalRates | None = None,
 ) -> tuple[U16Array, dict[str, Any]]:
     """Linear passes -> raw Bayer DN for one camera and one frame.
 
@@ -433,6 +470,10 @@ def simulate_raw(
         Where the delivered 8-bit image clips (:func:`synth.camera.isp.isp_clip_matrix`, the ISP's
         white balance and CCM): with ``auto_exposure_highlight: output`` the highlight limit holds
         there as well as in the raw frame. None: the raw frame only.
+    formed
+        :func:`optical_rates` of ``proj`` and ``amb`` through ``optics`` when the caller has formed
+        them already (:func:`synth.camera.pipeline.develop_pair` forms them once per camera for the
+        LED current and the frame); None: formed here.
 
     Returns
     -------
@@ -441,23 +482,24 @@ def simulate_raw(
     metered: dict[str, Any] = {}
     lens = optics if optics is not None else (lambda r: r)
     per_second = cfg.model_copy(update={"exposure_s": 1.0})
-    if led_scale is None:
-        led_scale = 1.0
-        if cfg.auto_exposure and exposure_quantum_s is not None:
-            led_scale = led_scale_for_quantum(lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr)) if proj is not None else None,
-                                              lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr)) if amb is not None else None,
-                                              cfg, exposure_quantum_s, meter_mask, output_clip)
-    if led_scale != 1.0:
-        k = np.float32(led_scale)
-        proj = None if proj is None else np.asarray(proj, np.float32) * k
-        primaries = None if primaries is None else np.asarray(primaries, np.float32) * k
     if optics is None and primary_gains is None:
+        if led_scale is None:
+            led_scale = 1.0
+            if cfg.auto_exposure and exposure_quantum_s is not None:
+                f = optical_rates(proj, amb, cfg, etendue_m2_sr)
+                led_scale = led_scale_for_quantum(f.proj, f.amb, cfg, exposure_quantum_s, meter_mask, output_clip)
+        if led_scale != 1.0 and proj is not None:
+            proj = np.asarray(proj, np.float32) * np.float32(led_scale)
         if cfg.auto_exposure:
             cfg, metered = auto_exposed(proj, amb, cfg, etendue_m2_sr, exposure_quantum_s, meter_mask, output_clip)
         e_rgb = passes_to_electrons(proj, amb, cfg, etendue_m2_sr)
     else:
-        rate = passes_to_electrons(proj, amb, per_second, etendue_m2_sr)
-        image = lens(rate)
+        f = formed if formed is not None else optical_rates(proj, amb, cfg, etendue_m2_sr, optics)
+        if led_scale is None:
+            led_scale = 1.0
+            if cfg.auto_exposure and exposure_quantum_s is not None:
+                led_scale = led_scale_for_quantum(f.proj, f.amb, cfg, exposure_quantum_s, meter_mask, output_clip)
+        image = f.total(led_scale)
         if cfg.auto_exposure:
             cfg, metered = metered_exposure(image, cfg, exposure_quantum_s, meter_mask, output_clip)
         if primary_gains is not None:
@@ -465,9 +507,11 @@ def simulate_raw(
                 raise ConfigError("simulate_raw: per-primary gains need the projector pass split by primary")
             g = np.asarray(primary_gains(cfg.exposure_s), dtype=np.float64)
             metered["projector_primary_gains"] = g.tolist()
-            if np.any(g != 1.0):
-                delta = np.tensordot((g - 1.0).astype(np.float32), np.asarray(primaries, np.float32), axes=1)
-                image = lens(rate + passes_to_electrons(delta, None, per_second, etendue_m2_sr))
+            if np.any(g != 1.0):  # the frame's projector light, Σ_k g_k P_k, through the lens once more
+                lit = np.tensordot((g * led_scale).astype(np.float32), np.asarray(primaries, np.float32), axes=1)
+                image = lens(passes_to_electrons(lit, None, per_second, etendue_m2_sr))
+                if f.amb is not None:
+                    image = image + f.amb
         e_rgb = image * np.float32(cfg.exposure_s)
     e_rgb = apply_crosstalk(e_rgb, cfg)
     mosaic = bayer_mosaic(e_rgb, cfg.bayer_pattern)
@@ -574,8 +618,8 @@ def highlight_rates(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig, out
 
 
 def _metered_pixels(rate: np.ndarray, cfg: SensorConfig, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    region = metering_region(mask, rate.shape[:2])
-    return apply_crosstalk(rate, cfg)[region], bayer_channel_index(cfg.bayer_pattern, rate.shape[:2])[region]
+    region = metering_region(mask, rate.shape[:2])  # the crosstalk is per pixel: select, then mix
+    return apply_crosstalk(rate[region][None], cfg)[0], bayer_channel_index(cfg.bayer_pattern, rate.shape[:2])[region]
 
 
 def _rule(cfg: SensorConfig) -> MeteringFn:
