@@ -159,7 +159,9 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if not parts:
         raise ConfigError(f"--set {text!r}: empty key")
     try:
-        return parts, yaml.safe_load(value)
+        from synth.io.text import yaml_safe_load  # lazily: synth.io imports OpenCV
+
+        return parts, yaml_safe_load(value)
     except yaml.YAMLError as exc:
         raise ConfigError(f"--set {key}: value {value!r} is not valid YAML ({exc})") from None
 
@@ -179,7 +181,9 @@ def set_path(data: dict[str, Any], parts: Sequence[str], value: Any, label: str)
 
 
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    out = yaml.safe_load(yaml.safe_dump(data))  # deep copy of plain data
+    from synth.io.text import plain_copy
+
+    out = plain_copy(data)  # deep copy of plain data
     for text in overrides:
         parts, value = parse_override(text)
         set_path(out, parts, value, f"--set {'.'.join(parts)}")
@@ -289,7 +293,9 @@ def load_config(path: str | Path | None, overrides: Sequence[str] = (), set_file
     source = str(path) if path is not None else "<defaults>"
     if not overrides and not set_files:
         return config_from_dict(data, source)
-    merged = yaml.safe_load(yaml.safe_dump(data))  # deep copy of plain data
+    from synth.io.text import plain_copy
+
+    merged = plain_copy(data)  # deep copy of plain data
     for f in set_files:
         merge_into(merged, read_overlay(f))
     merged = apply_overrides(merged, overrides)
@@ -312,7 +318,9 @@ def config_to_dict(cfg: StrictModel) -> dict[str, Any]:
 
 
 def save_config(cfg: StrictModel, path: str | Path) -> None:
-    Path(path).write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False), encoding="utf-8")
+    from synth.io.text import yaml_safe_dump
+
+    Path(path).write_text(yaml_safe_dump(config_to_dict(cfg), sort_keys=False), encoding="utf-8")
 
 
 def _yaml_scalar(value: Any) -> str:

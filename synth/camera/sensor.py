@@ -613,7 +613,8 @@ def highlight_rates(rgb: np.ndarray, channel: np.ndarray, cfg: SensorConfig, out
     c = np.asarray(output_clip(rgb), np.float64)
     # a raw channel at r e-/s is the fraction r·K / span of the ISP's full scale; in e-/s of full_scale_e
     to_fs = cfg.gain_dn_per_e / (cfg.full_scale_dn - round(cfg.black_level_dn)) * cfg.full_scale_e
-    out = (rgb.astype(np.float64) @ c.T).max(axis=1) * to_fs
+    # (C r)_o for every pixel as one [3, 3] @ [3, N] product, then the largest of the three rows
+    out = np.max(c * to_fs @ np.asarray(rgb, np.float64).T, axis=0)
     return np.maximum(own, out)
 
 

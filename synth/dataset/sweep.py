@@ -96,7 +96,7 @@ from synth.config import (
 )
 from synth.config_base import RENDER, Acts, ActsAt, marker_at, sweepable_paths
 from synth.errors import ConfigError, SynthError
-from synth.io.text import json_text
+from synth.io.text import json_text, yaml_safe_load
 
 SWEEP_FORMAT_VERSION = 1
 SWEEP_JSON = "sweep.json"
@@ -389,7 +389,7 @@ def parse_axis(text: str) -> SweepAxis:
     values = []
     for p in pieces:
         try:
-            values.append(yaml.safe_load(p))
+            values.append(yaml_safe_load(p))
         except yaml.YAMLError as exc:
             raise ConfigError(f"--set {key}: value {p!r} is not valid YAML ({exc})") from None
     check_key(key)

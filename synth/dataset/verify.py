@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from synth.errors import ConfigError, InputFileError
-from synth.io.text import read_json_mapping
+from synth.io.text import read_json_mapping, yaml_safe_load
 
 
 def dataset_export_config(out_dir: Path) -> dict[str, Any]:
@@ -176,7 +176,6 @@ def check_pattern_files(root: Path) -> list[str]:
     ``pattern.yaml``) against the pattern its ``dataset.json`` config makes: a pattern written
     over them (``synth pattern --out DATASET`` of another config) is found here, not by the
     networks trained on images of the true one."""
-    import yaml
 
     from synth.config import config_from_dict
     from synth.io import read_exr, read_png
@@ -209,7 +208,7 @@ def check_pattern_files(root: Path) -> list[str]:
     differs("pattern_phase.npy", lambda p: np.array_equal(np.load(p, allow_pickle=False), phase))
     differs("pattern_phase.exr", lambda p: np.array_equal(read_exr(p)["phase"], phase))
     differs("pattern.png", lambda p: np.array_equal(read_png(p), rgb_to_uint8(pattern.rgb)))
-    differs("pattern.yaml", lambda p: yaml.safe_load(p.read_text(encoding="utf-8"))
+    differs("pattern.yaml", lambda p: yaml_safe_load(p.read_text(encoding="utf-8"))
             == pattern.config.model_dump(mode="json"))
     return problems
 

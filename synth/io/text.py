@@ -8,6 +8,7 @@ column 1: Expecting value)``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -18,7 +19,7 @@ from synth.errors import InputFileError
 from synth.io.files import os_reason
 
 __all__ = ["json_text", "os_reason", "read_bytes_file", "read_json_file", "read_json_mapping", "read_text_file",
-           "read_yaml_file", "require_key", "write_json", "yaml_load"]
+           "plain_copy", "read_yaml_file", "require_key", "write_json", "yaml_load", "yaml_safe_dump", "yaml_safe_load"]
 
 
 def read_bytes_file(path: str | os.PathLike[str], what: str = "file") -> bytes:
@@ -65,12 +66,45 @@ def read_json_mapping(path: str | os.PathLike[str], what: str = "JSON file") -> 
     return data
 
 
+def _safe_loader():
+    """PyYAML's safe loader, libyaml's C parser where PyYAML was built with it (the wheels are):
+    the same documents, about 10x faster than the pure-Python parser (a study reads thousands of
+    scene and config files)."""
+    import yaml
+
+    return yaml.CSafeLoader if getattr(yaml, "__with_libyaml__", False) else yaml.SafeLoader
+
+
+def yaml_safe_load(text: str) -> Any:
+    """``yaml.safe_load`` through :func:`_safe_loader` (duplicate keys as PyYAML takes them: the
+    last wins; :func:`yaml_load` refuses them)."""
+    import yaml
+
+    return yaml.load(text, Loader=_safe_loader())  # noqa: S506 - a safe loader
+
+
+def yaml_safe_dump(data: Any, **kwargs: Any) -> str:
+    """``yaml.safe_dump(data, **kwargs)`` through libyaml's emitter where PyYAML has it (the same
+    text, a few times faster)."""
+    import yaml
+
+    dumper = yaml.CSafeDumper if getattr(yaml, "__with_libyaml__", False) else yaml.SafeDumper
+    return yaml.dump(data, Dumper=dumper, **kwargs)
+
+
+def plain_copy(data: Any) -> Any:
+    """A deep copy of plain YAML data (mappings, lists, scalars; tuples become lists), as a
+    ``safe_dump`` then ``safe_load`` round trip gives it, through libyaml where available."""
+    return yaml_safe_load(yaml_safe_dump(data))
+
+
+@functools.lru_cache(maxsize=1)
 def _unique_key_loader():
-    """``yaml.SafeLoader`` that refuses a mapping holding a key twice (YAML says keys are unique;
+    """:func:`_safe_loader` that refuses a mapping holding a key twice (YAML says keys are unique;
     PyYAML silently keeps the last one)."""
     import yaml
 
-    class UniqueKeyLoader(yaml.SafeLoader):
+    class UniqueKeyLoader(_safe_loader()):
         def construct_mapping(self, node, deep=False):  # noqa: ANN001, ANN202
             seen: dict[Any, int] = {}
             for key_node, _ in node.value:
@@ -90,7 +124,7 @@ def _unique_key_loader():
 
 def yaml_load(text: str) -> Any:
     """``yaml.safe_load`` that refuses duplicate keys (:class:`yaml.YAMLError` naming both lines)."""
-    loader = _unique_key_loader()(text)  # a yaml.SafeLoader subclass: no Python tags
+    loader = _unique_key_loader()(text)  # a safe loader's subclass: no Python tags
     try:
         return loader.get_single_data()
     finally:

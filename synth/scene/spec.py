@@ -21,7 +21,6 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 from pydantic import (
     Field,
     ValidationError,
@@ -329,7 +328,9 @@ def scene_from_dict(data: Any, source: str = "") -> SceneSpec:
 
 def scene_to_yaml(spec: SceneSpec) -> str:
     """Deterministic YAML text of a spec (plain data, no Python tags; short lists inline)."""
-    return yaml.safe_dump(
+    from synth.io.text import yaml_safe_dump
+
+    return yaml_safe_dump(
         spec.model_dump(mode="json"),
         sort_keys=False,
         default_flow_style=None,

@@ -17,7 +17,7 @@ import numpy as np
 from synth.errors import ConfigError
 from synth.studies.domain_gap.factors import NominalCamera
 from synth.studies.domain_gap.plan import StudyConfig
-from synth.io.text import write_json
+from synth.io.text import write_json, yaml_safe_load
 
 #: Files of a sample that the digest of a dataset covers (what training and scoring read).
 DIGEST_FILES = ("im0.png", "im1.png", "ppn0.png", "ppn1.png", "disp0.pfm", "mask0nocc.png", "mask0lit.png")
@@ -131,13 +131,12 @@ def dataset_digest(root: Path) -> str:
 
 def read_nominal(root: Path, ratio_rendered: float) -> NominalCamera:
     """The nominal camera of a rendered dataset (first sample's calib and meta, the config)."""
-    import yaml
 
     from synth.io import read_calib
 
     folder = sorted((root / "samples").iterdir())[0]
     calib = read_calib(folder / "calib.txt")
-    conf = yaml.safe_load((root / "config.yaml").read_text(encoding="utf-8"))
+    conf = yaml_safe_load((root / "config.yaml").read_text(encoding="utf-8"))
     meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
     cam = meta["cameras"][0]
     optics = cam["optics"]["config"]

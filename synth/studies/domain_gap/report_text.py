@@ -8,6 +8,7 @@ import math
 import json
 from typing import Any
 
+from synth.io.text import yaml_safe_load
 from synth.studies.domain_gap.factors import FACTORS
 from synth.studies.domain_gap.plan import STUDY_MODES, TRAIN_RUNS
 from synth.studies.domain_gap.statistics import ci_text, fmt_p
@@ -78,11 +79,10 @@ def setup_section(result: dict[str, Any]) -> list[str]:
 
 
 def _ppn_setting(result: dict[str, Any], key: str) -> str:
-    import yaml
 
     from synth.studies.domain_gap.data import resolve_config
 
-    conf = yaml.safe_load(resolve_config(result["config"]["generate_config"]).read_text(encoding="utf-8"))
+    conf = yaml_safe_load(resolve_config(result["config"]["generate_config"]).read_text(encoding="utf-8"))
     defaults = {"source": "isp_linear", "encoding": "cos_sin_mod"}
     return str((conf.get("ppn") or {}).get(key, defaults[key]))
 
