@@ -78,9 +78,11 @@ def _safe_loader():
 def yaml_safe_load(text: str) -> Any:
     """``yaml.safe_load`` through :func:`_safe_loader` (duplicate keys as PyYAML takes them: the
     last wins; :func:`yaml_load` refuses them)."""
-    import yaml
-
-    return yaml.load(text, Loader=_safe_loader())  # noqa: S506 - a safe loader
+    loader = _safe_loader()(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def yaml_safe_dump(data: Any, **kwargs: Any) -> str:
