@@ -46,6 +46,7 @@ lens (labelled approximations: no lens was measured):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Annotated, Any, ClassVar, Literal
@@ -387,9 +388,12 @@ def circle_of_confusion_px(z_m: Any, focus_distance_m: float, aperture_radius: f
     return float(c) if np.ndim(c) == 0 else c
 
 
+@functools.lru_cache(maxsize=1024)
 def disc_kernel(diameter_px: float, oversample: int = 16) -> np.ndarray:
     """The uniform disc of a defocus blur (the circle of confusion), integrated over pixels and
-    normalised: float32 [2n+1, 2n+1]. A diameter below one pixel leaves a nearly delta kernel.
+    normalised: float32 [2n+1, 2n+1], read-only (cached: the depth defocus asks for the same
+    layer diameters for every image, a fit for thousands). A diameter below one pixel leaves a
+    nearly delta kernel.
 
     >>> k = disc_kernel(3.0); k.shape, round(float(k.sum()), 6), bool(k[1, 1] == k.max())
     ((3, 3), 1.0, True)
@@ -402,7 +406,9 @@ def disc_kernel(diameter_px: float, oversample: int = 16) -> np.ndarray:
     k = (np.hypot(xx, yy) <= r).reshape(size, oversample, size, oversample).sum(axis=(1, 3)).astype(np.float64)
     if k.sum() == 0:
         k[n, n] = 1.0
-    return (k / k.sum()).astype(np.float32)
+    out = (k / k.sum()).astype(np.float32)
+    out.setflags(write=False)
+    return out
 
 
 _PROJ_IDEAL: dict[str, Any] = {
