@@ -255,11 +255,13 @@ def test_ambient_ratio_label_equals_the_rendered_ratio(spectral_inputs, name, se
 
 
 def test_whole_cycles_give_balanced_primaries():
+    """Exactly 1, not 1 ± a few 1e-16 from summing on-times: a synchronised frame then integrates
+    the average light itself (the camera stage forms no second optical image for it)."""
     seq = ProjectorSequenceConfig()
-    for k in (1, 2, 3, 7):
-        for phase in (0.0, 0.13, 0.5, 0.99):
-            np.testing.assert_allclose(sequence_gains(seq, k / seq.frame_rate_hz, phase), 1.0, atol=1e-12)
-            np.testing.assert_allclose(sequence_gains(seq, k * seq.cycle_s, phase), 1.0, atol=1e-12)
+    for k in (1, 2, 3, 7, 8):
+        for phase in (0.0, 0.13, 0.5, 0.5196393612684599, 0.99):
+            assert np.all(sequence_gains(seq, k / seq.frame_rate_hz, phase) == 1.0), (k, phase)
+            assert np.all(sequence_gains(seq, k * seq.cycle_s, phase) == 1.0), (k, phase)
     assert np.all(sequence_gains(ProjectorSequenceConfig(model="continuous"), 0.0123, 0.4) == 1.0)
 
 

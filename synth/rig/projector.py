@@ -384,8 +384,17 @@ def sequence_gains(seq: ProjectorSequenceConfig, exposure_s: float, start_phase:
     (fraction of a frame): its on-time inside the exposure over the on-time an exposure of the
     same length sees on average (``duty_k · exposure_s``). 1 for the 'continuous' model and for
     any exposure of a whole number of colour cycles; the rendered passes carry the average light
-    (``power_w`` is the average radiant power of each primary)."""
-    return PROJECTOR_SEQUENCES.get_method(seq.model, key="rig.projector.sequence.model")(seq, exposure_s, start_phase)
+    (``power_w`` is the average radiant power of each primary). A gain within
+    ``SEQUENCE_GAIN_EXACT`` of 1 (the rounding of the on-time sums over whole cycles) is exactly
+    1, so a synchronised exposure leaves the frame the average light, bit for bit."""
+    g = np.asarray(PROJECTOR_SEQUENCES.get_method(seq.model, key="rig.projector.sequence.model")(seq, exposure_s, start_phase),
+                   dtype=np.float64)
+    return np.where(np.abs(g - 1.0) <= SEQUENCE_GAIN_EXACT, 1.0, g)
+
+
+#: relative tolerance below which a colour-sequence gain is 1 (float64 sums of on-times over
+#: whole cycles differ from 1 by a few 1e-16)
+SEQUENCE_GAIN_EXACT = 1e-9
 
 
 # --------------------------------------------------------------------------------------------
