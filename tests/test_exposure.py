@@ -178,9 +178,11 @@ def test_synchronised_simulate_raw_dims_the_leds_and_meters_one_cycle():
     s = info["projector_led_scale"]
     assert 0 < s < 1
     assert info["usability"]["median_level"] == pytest.approx(0.45, abs=0.002)
-    ref, _ = simulate_raw(proj, amb, cfg.model_copy(update={"auto_exposure": False, "exposure_s": q}), None, ETENDUE,
-                          optics=lambda r: r * fall, led_scale=s)
-    assert np.abs(raw.astype(np.int32) - ref).max() <= 1  # the frame is s·P + A behind the lens
+    # the frame is s·P + A behind the lens: the same as the dimmed light given at full current
+    ref, _ = simulate_raw((proj * np.float32(s)).astype(np.float32), amb,
+                          cfg.model_copy(update={"auto_exposure": False, "exposure_s": q}), None, ETENDUE,
+                          optics=lambda r: r * fall, led_scale=1.0)
+    assert np.abs(raw.astype(np.int32) - ref).max() <= 1
 
 
 def test_raw_usability_closed_form():

@@ -231,18 +231,18 @@ def camera_led_scale(proj: np.ndarray, amb: np.ndarray | None, setup: CameraSetu
                      depth_m: np.ndarray | None = None, illuminant: Illuminant | None = None,
                      formed: OpticalRates | None = None) -> float:
     """The projector LED current this camera's synchronised auto exposure needs
-    (:func:`synth.camera.sensor.led_scale_for_quantum` on the optical images of the projector and
+    (:func:`synth.camera.sensor.led_scale_for_rates` on the optical images of the projector and
     ambient light, ``formed`` or :func:`camera_optical_rates`); 1 without auto exposure or an
     anti-flicker quantum. ``illuminant``: the ISP's (for the highlight limit on the delivered
     image, ``auto_exposure_highlight: output``); None: the raw frame's limit only."""
-    from synth.camera.sensor import led_scale_for_quantum
+    from synth.camera.sensor import led_scale_for_rates
 
     q = setup.exposure_quantum_s
     if q is None or proj is None:
         return 1.0
     f = formed if formed is not None else camera_optical_rates(proj, amb, setup, depth_m)
     clip = None if illuminant is None else isp_clip_matrix(setup.isp, illuminant)
-    return led_scale_for_quantum(f.proj, f.amb, setup.sensor, q, meter_mask, clip)
+    return led_scale_for_rates(f, setup.sensor, q, meter_mask, clip)
 
 
 def develop_pair(

@@ -36,7 +36,6 @@ import functools
 import hashlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -384,39 +383,65 @@ OpticsFn = Callable[[F32Array], F32Array]
 electron rate [H, W, 3] of the ideal rectified image -> of the raw sensor."""
 
 
-@dataclass(frozen=True)
 class OpticalRates:
-    """The lens's images of the two passes' mean electron rates (e-/s per pixel of the sensor,
-    before the channel crosstalk), the projector's at LED current 1: what the auto exposure
-    meters and the frame integrates. The lens is linear in the light, so the image of
-    ``s·P + A`` is ``s·proj + amb``: each pass goes through the lens once per frame, however
-    often the exposure and the LED current are searched. None: no such light."""
+    """The lens's image of the two passes' mean electron rate (e-/s per pixel of the sensor,
+    before the channel crosstalk), the projector's at LED current 1: what the auto exposure meters
+    and the frame integrates. The lens is linear in the light, so one optical image of ``P + A``
+    serves the metering and the frame; the projector's alone is formed only where the LED current
+    must be searched (:func:`led_scale_for_rates`), and the image of ``s·P + A`` is then
+    ``total - (1 - s)·proj``, the ambient's ``total - proj``."""
 
-    proj: F32Array | None
-    amb: F32Array | None
+    def __init__(self, total: F32Array, projector: Callable[[], F32Array | None], has_ambient: bool):
+        self._total = total
+        self._projector = projector
+        self._proj: F32Array | None = None
+        self._formed = False
+        self.has_ambient = has_ambient
+
+    @property
+    def proj(self) -> F32Array | None:
+        """The projector's light alone (formed on first use; None without a projector pass)."""
+        if not self._formed:
+            self._proj, self._formed = self._projector(), True
+        return self._proj
+
+    @property
+    def amb(self) -> F32Array | None:
+        """The ambient light alone (None without ambient light)."""
+        if not self.has_ambient:
+            return None
+        p = self.proj
+        return self._total if p is None else np.maximum(self._total - p, np.float32(0.0))
 
     def total(self, led_scale: float = 1.0) -> F32Array:
         """The optical image of ``led_scale·P + A``."""
-        if self.proj is None:
-            assert self.amb is not None
-            return self.amb
-        out = self.proj if led_scale == 1.0 else self.proj * np.float32(led_scale)
-        return out if self.amb is None else out + self.amb
+        if led_scale == 1.0:
+            return self._total
+        p = self.proj
+        if p is None:
+            return self._total
+        if not self.has_ambient:
+            return p * np.float32(led_scale)
+        return np.maximum(self._total - p * np.float32(1.0 - led_scale), np.float32(0.0))
 
 
 def optical_rates(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float,
                   optics: OpticsFn | None = None) -> OpticalRates:
-    """:class:`OpticalRates` of the two passes through the lens ``optics`` (None: an ideal lens).
-    A pass that is all zero (no ambient light) is not sent through the lens: its image is zero."""
+    """:class:`OpticalRates` of the two passes through the lens ``optics`` (None: an ideal lens):
+    one pass through the lens for ``P + A``; a pass that is all zero (no ambient light) counts as
+    none."""
     if proj is None and amb is None:
         raise ConfigError("optical_rates: give at least one of proj, amb")
     per_second = cfg.model_copy(update={"exposure_s": 1.0})
     lens = optics if optics is not None else (lambda r: r)
-    p = None if proj is None else lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr))
-    if amb is not None and p is not None and not np.any(amb):
-        return OpticalRates(p, np.zeros_like(p))
-    a = None if amb is None else lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr))
-    return OpticalRates(p, a)
+    has_amb = amb is not None and (proj is None or bool(np.any(amb)))
+    if proj is None:
+        return OpticalRates(lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr)), lambda: None, True)
+    if not has_amb:
+        total = lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr))
+        return OpticalRates(total, lambda: total, False)
+    total = lens(passes_to_electrons(proj, amb, per_second, etendue_m2_sr))
+    return OpticalRates(total, lambda: lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr)), True)
 
 
 def simulate_raw(
@@ -486,8 +511,8 @@ def simulate_raw(
         if led_scale is None:
             led_scale = 1.0
             if cfg.auto_exposure and exposure_quantum_s is not None:
-                f = optical_rates(proj, amb, cfg, etendue_m2_sr)
-                led_scale = led_scale_for_quantum(f.proj, f.amb, cfg, exposure_quantum_s, meter_mask, output_clip)
+                led_scale = led_scale_for_rates(optical_rates(proj, amb, cfg, etendue_m2_sr), cfg, exposure_quantum_s,
+                                                meter_mask, output_clip)
         if led_scale != 1.0 and proj is not None:
             proj = np.asarray(proj, np.float32) * np.float32(led_scale)
         if cfg.auto_exposure:
@@ -498,7 +523,7 @@ def simulate_raw(
         if led_scale is None:
             led_scale = 1.0
             if cfg.auto_exposure and exposure_quantum_s is not None:
-                led_scale = led_scale_for_quantum(f.proj, f.amb, cfg, exposure_quantum_s, meter_mask, output_clip)
+                led_scale = led_scale_for_rates(f, cfg, exposure_quantum_s, meter_mask, output_clip)
         image = f.total(led_scale)
         if cfg.auto_exposure:
             cfg, metered = metered_exposure(image, cfg, exposure_quantum_s, meter_mask, output_clip)
@@ -510,8 +535,9 @@ def simulate_raw(
             if np.any(g != 1.0):  # the frame's projector light, Σ_k g_k P_k, through the lens once more
                 lit = np.tensordot((g * led_scale).astype(np.float32), np.asarray(primaries, np.float32), axes=1)
                 image = lens(passes_to_electrons(lit, None, per_second, etendue_m2_sr))
-                if f.amb is not None:
-                    image = image + f.amb
+                amb_image = f.amb
+                if amb_image is not None:
+                    image = image + amb_image
         e_rgb = image * np.float32(cfg.exposure_s)
     e_rgb = apply_crosstalk(e_rgb, cfg)
     mosaic = bayer_mosaic(e_rgb, cfg.bayer_pattern)
@@ -702,6 +728,19 @@ def led_scale_for_quantum(proj_rate: np.ndarray | None, amb_rate: np.ndarray | N
         if hi / lo < 1.0 + 1e-6:
             break
     return float(lo)
+
+
+def led_scale_for_rates(formed: OpticalRates, cfg: SensorConfig, quantum_s: float, meter_mask: np.ndarray | None = None,
+                        output_clip: OutputClipFn | None = None) -> float:
+    """:func:`led_scale_for_quantum` of :class:`OpticalRates`: 1 where the full light already
+    meters at least one quantum (the projector's light alone is then never formed), else the
+    search on the projector's and the ambient's images."""
+    rgb, channel = _metered_pixels(formed.total(1.0), cfg, meter_mask)
+    if _rule(cfg)(rgb, channel, cfg, highlight_rates(rgb, channel, cfg, output_clip)) >= quantum_s:
+        return 1.0
+    if formed.proj is None:
+        return 1.0
+    return led_scale_for_quantum(formed.proj, formed.amb, cfg, quantum_s, meter_mask, output_clip)
 
 
 def auto_exposed(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float,
