@@ -194,7 +194,7 @@ def bench_sweep(tmp_dir: Path, repeats: int = 3) -> dict[str, Any]:
     return {
         "resolution_px": f"{WIDTH_PX}x{HEIGHT_PX}",
         "variant_pair_s": variant_s,
-        "variant_pair_target_s": 1.0,
+        "variant_pair_target_s": 1.5,  # issue 22: <= 1.5 s at full resolution
         "variant_pair_camera_pipeline_s": statistics.median(r["camera_pipeline_s"] for r in steady),
         "variant_pair_write_s": statistics.median(r["write_s"] for r in steady),
         "first_variant_pair_s": runs[0]["total_s"],
