@@ -652,3 +652,16 @@ def test_noise_matched_passes_round_within_the_camera_noise_and_shrink(tmp_path)
     assert (tmp_path / "m.exr").stat().st_size < 0.9 * (tmp_path / "h.exr").stat().st_size
     with pytest.raises(ValueError, match="needs the camera's noise"):
         stored_passes(total, None, "half_noise_matched")
+
+
+def test_noise_rounding_table_equals_the_rounding_of_each_value():
+    """round_to_noise looks each float16 bit pattern up in a table built once per noise: the same
+    as rounding every value by itself, for signed values over the whole float16 range."""
+    from synth.io.passes import PassNoise, _round_to_noise_values, round_to_noise
+
+    rng = np.random.default_rng(3)
+    h = (rng.choice([-1.0, 1.0], (64, 96, 3)) * 10.0 ** rng.uniform(-7, 4.8, (64, 96, 3))).astype(np.float16)
+    for noise in (PassNoise(100.0, 7.2), PassNoise(0.37, 2.1, 0.05)):
+        got = round_to_noise(h, noise)
+        np.testing.assert_array_equal(got.view(np.uint16), _round_to_noise_values(h, noise).view(np.uint16))
+        assert got.shape == h.shape and got.dtype == np.float16

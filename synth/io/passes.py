@@ -41,6 +41,7 @@ Encodings (:data:`PASS_ENCODINGS`, ``export.pass_encoding``):
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Callable
@@ -114,13 +115,30 @@ def _half_encode(a: np.ndarray, noise: PassNoise | None = None) -> np.ndarray:
 def round_to_noise(h: np.ndarray, noise: PassNoise) -> np.ndarray:
     """Round float16 values ``h`` (pass units) to the coarsest binary step ``2^n x`` their float16
     spacing that is at most ``fraction · √12 · √(e + σ_d²) / e_per_unit``, nearest, ties away
-    from zero; the result is float16 with the dropped mantissa bits zero.
+    from zero; the result is float16 with the dropped mantissa bits zero. Each value's rounding
+    depends on that value alone, so it is a table over the 65,536 float16 bit patterns
+    (:func:`_rounding_table`, built once per noise) looked up per pixel.
 
     >>> h = np.array([0.0, 1.0, 70.0, 3000.0], np.float16)
     >>> r = round_to_noise(h, PassNoise(e_per_unit=100.0, dark_noise_e=7.2))
     >>> bool(r[0] == 0 and abs(float(r[2]) - 70.0) <= 0.1 * 12**0.5 * (7000 + 7.2**2) ** 0.5 / 100)
     True
     """
+    bits = np.ascontiguousarray(h, dtype=np.float16).view(np.uint16)
+    return _rounding_table(noise)[bits].view(np.float16)
+
+
+@functools.lru_cache(maxsize=16)
+def _rounding_table(noise: PassNoise) -> np.ndarray:
+    """uint16 [65536]: :func:`_round_to_noise_values` of every float16 bit pattern (read-only)."""
+    with np.errstate(invalid="ignore", over="ignore"):  # the NaN and inf patterns: never stored values
+        table = _round_to_noise_values(np.arange(1 << 16, dtype=np.uint16).view(np.float16), noise).view(np.uint16)
+    table.setflags(write=False)
+    return table
+
+
+def _round_to_noise_values(h: np.ndarray, noise: PassNoise) -> np.ndarray:
+    """The rounding of :func:`round_to_noise`, value by value."""
     x = h.astype(np.float64)
     e = np.maximum(x, 0.0) * noise.e_per_unit
     allowed = noise.fraction * math.sqrt(12.0) * np.sqrt(e + noise.dark_noise_e**2) / noise.e_per_unit
