@@ -394,18 +394,14 @@ class OpticalRates:
     def __init__(self, total: F32Array, projector: Callable[[], F32Array | None], has_ambient: bool):
         self._total = total
         self._projector = projector
-        self._proj: F32Array | None = None
-        self._formed = False
         self.has_ambient = has_ambient
 
-    @property
+    @functools.cached_property
     def proj(self) -> F32Array | None:
         """The projector's light alone (formed on first use; None without a projector pass)."""
-        if not self._formed:
-            self._proj, self._formed = self._projector(), True
-        return self._proj
+        return self._projector()
 
-    @property
+    @functools.cached_property
     def amb(self) -> F32Array | None:
         """The ambient light alone (None without ambient light)."""
         if not self.has_ambient:

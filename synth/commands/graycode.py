@@ -43,12 +43,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def gc_config(overrides: list[str]):
-    import yaml
     from pydantic import ValidationError
 
     from synth.config import parse_override
     from synth.config_base import validation_error_to_config_error
     from synth.errors import ConfigError
+    from synth.io.text import plain_copy
     from synth.studies.graycode import GraycodeConfig
 
     data: dict[str, Any] = {}
@@ -58,7 +58,7 @@ def gc_config(overrides: list[str]):
             raise ConfigError(f"--gc {text!r}: keys are flat (valid keys: {list(GraycodeConfig.model_fields)})")
         data[parts[0]] = value
     try:
-        return GraycodeConfig.model_validate(yaml.safe_load(yaml.safe_dump(data)))
+        return GraycodeConfig.model_validate(plain_copy(data))
     except ValidationError as exc:
         raise validation_error_to_config_error(exc, GraycodeConfig, "--gc", ("graycode",)) from None
 

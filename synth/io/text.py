@@ -66,13 +66,19 @@ def read_json_mapping(path: str | os.PathLike[str], what: str = "JSON file") -> 
     return data
 
 
-def _safe_loader():
-    """PyYAML's safe loader, libyaml's C parser where PyYAML was built with it (the wheels are):
-    the same documents, about 10x faster than the pure-Python parser (a study reads thousands of
-    scene and config files)."""
+def _safe_yaml() -> tuple[type, type]:
+    """(safe loader, safe dumper): libyaml's C parser and emitter where PyYAML was built with it
+    (the wheels are), the pure-Python ones otherwise: the same documents and text, about 10x
+    faster (a study reads thousands of scene and config files)."""
     import yaml
 
-    return yaml.CSafeLoader if getattr(yaml, "__with_libyaml__", False) else yaml.SafeLoader
+    if getattr(yaml, "__with_libyaml__", False):
+        return yaml.CSafeLoader, yaml.CSafeDumper
+    return yaml.SafeLoader, yaml.SafeDumper
+
+
+def _safe_loader() -> type:
+    return _safe_yaml()[0]
 
 
 def yaml_safe_load(text: str) -> Any:
@@ -90,8 +96,7 @@ def yaml_safe_dump(data: Any, **kwargs: Any) -> str:
     text, a few times faster)."""
     import yaml
 
-    dumper = yaml.CSafeDumper if getattr(yaml, "__with_libyaml__", False) else yaml.SafeDumper
-    return yaml.dump(data, Dumper=dumper, **kwargs)
+    return yaml.dump(data, Dumper=_safe_yaml()[1], **kwargs)
 
 
 def plain_copy(data: Any) -> Any:

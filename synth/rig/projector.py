@@ -379,6 +379,11 @@ def bitplane_emission(levels: np.ndarray, seq: ProjectorSequenceConfig, black_le
     return out.astype(np.float32)
 
 
+#: relative tolerance below which a colour-sequence gain is 1 (float64 sums of on-times over
+#: whole cycles differ from 1 by a few 1e-16)
+SEQUENCE_GAIN_EXACT = 1e-9
+
+
 def sequence_gains(seq: ProjectorSequenceConfig, exposure_s: float, start_phase: float) -> np.ndarray:
     """Gain of each primary (R, G, B) for an exposure of ``exposure_s`` starting at ``start_phase``
     (fraction of a frame): its on-time inside the exposure over the on-time an exposure of the
@@ -390,11 +395,6 @@ def sequence_gains(seq: ProjectorSequenceConfig, exposure_s: float, start_phase:
     g = np.asarray(PROJECTOR_SEQUENCES.get_method(seq.model, key="rig.projector.sequence.model")(seq, exposure_s, start_phase),
                    dtype=np.float64)
     return np.where(np.abs(g - 1.0) <= SEQUENCE_GAIN_EXACT, 1.0, g)
-
-
-#: relative tolerance below which a colour-sequence gain is 1 (float64 sums of on-times over
-#: whole cycles differ from 1 by a few 1e-16)
-SEQUENCE_GAIN_EXACT = 1e-9
 
 
 # --------------------------------------------------------------------------------------------
