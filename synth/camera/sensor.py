@@ -386,15 +386,18 @@ electron rate [H, W, 3] of the ideal rectified image -> of the raw sensor."""
 class OpticalRates:
     """The lens's image of the two passes' mean electron rate (e-/s per pixel of the sensor,
     before the channel crosstalk), the projector's at LED current 1: what the auto exposure meters
-    and the frame integrates. The lens is linear in the light, so one optical image of ``P + A``
-    serves the metering and the frame; the projector's alone is formed only where the LED current
-    must be searched (:func:`led_scale_for_rates`), and the image of ``s·P + A`` is then
-    ``total - (1 - s)·proj``, the ambient's ``total - proj``."""
+    and the frame integrates. One optical image of ``P + A`` serves the metering and the frame at
+    full LED current; the images of ``s·P + A`` (a dimmed LED), of the projector's light alone and
+    of the ambient's alone are formed from the passes only where they are asked for (the LED
+    current search, :func:`led_scale_for_rates`), each as one pass through the lens, so that every
+    image is the one the lens gives for that light."""
 
-    def __init__(self, total: F32Array, projector: Callable[[], F32Array | None], has_ambient: bool):
+    def __init__(self, total: F32Array, dimmed: Callable[[float], F32Array],
+                 projector: Callable[[], F32Array | None], ambient: Callable[[], F32Array | None]):
         self._total = total
+        self._dimmed = dimmed
         self._projector = projector
-        self.has_ambient = has_ambient
+        self._ambient = ambient
 
     @functools.cached_property
     def proj(self) -> F32Array | None:
@@ -403,41 +406,35 @@ class OpticalRates:
 
     @functools.cached_property
     def amb(self) -> F32Array | None:
-        """The ambient light alone (None without ambient light)."""
-        if not self.has_ambient:
-            return None
-        p = self.proj
-        return self._total if p is None else np.maximum(self._total - p, np.float32(0.0))
+        """The ambient light alone (formed on first use; None without ambient light)."""
+        return self._ambient()
 
     def total(self, led_scale: float = 1.0) -> F32Array:
         """The optical image of ``led_scale·P + A``."""
-        if led_scale == 1.0:
-            return self._total
-        p = self.proj
-        if p is None:
-            return self._total
-        if not self.has_ambient:
-            return p * np.float32(led_scale)
-        return np.maximum(self._total - p * np.float32(1.0 - led_scale), np.float32(0.0))
+        return self._total if led_scale == 1.0 else self._dimmed(led_scale)
 
 
 def optical_rates(proj: FloatArray | None, amb: FloatArray | None, cfg: SensorConfig, etendue_m2_sr: float,
                   optics: OpticsFn | None = None) -> OpticalRates:
     """:class:`OpticalRates` of the two passes through the lens ``optics`` (None: an ideal lens):
-    one pass through the lens for ``P + A``; a pass that is all zero (no ambient light) counts as
-    none."""
+    one pass through the lens for ``P + A``, more only where asked for; a pass that is all zero
+    (no ambient light) counts as none."""
     if proj is None and amb is None:
         raise ConfigError("optical_rates: give at least one of proj, amb")
     per_second = cfg.model_copy(update={"exposure_s": 1.0})
     lens = optics if optics is not None else (lambda r: r)
-    has_amb = amb is not None and (proj is None or bool(np.any(amb)))
-    if proj is None:
-        return OpticalRates(lens(passes_to_electrons(None, amb, per_second, etendue_m2_sr)), lambda: None, True)
-    if not has_amb:
-        total = lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr))
-        return OpticalRates(total, lambda: total, False)
-    total = lens(passes_to_electrons(proj, amb, per_second, etendue_m2_sr))
-    return OpticalRates(total, lambda: lens(passes_to_electrons(proj, None, per_second, etendue_m2_sr)), True)
+    if amb is not None and proj is not None and not np.any(amb):
+        amb = None
+
+    def image(p: FloatArray | None, a: FloatArray | None) -> F32Array | None:
+        return None if p is None and a is None else lens(passes_to_electrons(p, a, per_second, etendue_m2_sr))
+
+    def dimmed(s: float) -> F32Array:
+        return image(None if proj is None else np.asarray(proj, np.float32) * np.float32(s), amb)
+
+    total = image(proj, amb)
+    return OpticalRates(total, dimmed, lambda: total if amb is None else image(proj, None),
+                        lambda: total if proj is None else image(None, amb))
 
 
 def simulate_raw(
@@ -528,12 +525,12 @@ def simulate_raw(
                 raise ConfigError("simulate_raw: per-primary gains need the projector pass split by primary")
             g = np.asarray(primary_gains(cfg.exposure_s), dtype=np.float64)
             metered["projector_primary_gains"] = g.tolist()
-            if np.any(g != 1.0):  # the frame's projector light, Σ_k g_k P_k, through the lens once more
-                lit = np.tensordot((g * led_scale).astype(np.float32), np.asarray(primaries, np.float32), axes=1)
-                image = lens(passes_to_electrons(lit, None, per_second, etendue_m2_sr))
-                amb_image = f.amb
-                if amb_image is not None:
-                    image = image + amb_image
+            if np.any(g != 1.0):  # the frame's light, s·P + A + Σ_k (g_k - 1)·s·P_k, through the lens once more
+                k = np.float32(led_scale)
+                dim = None if proj is None else np.asarray(proj, np.float32) * k
+                delta = np.tensordot((g - 1.0).astype(np.float32), np.asarray(primaries, np.float32) * k, axes=1)
+                image = lens(passes_to_electrons(dim, amb, per_second, etendue_m2_sr)
+                             + passes_to_electrons(delta, None, per_second, etendue_m2_sr))
         e_rgb = image * np.float32(cfg.exposure_s)
     e_rgb = apply_crosstalk(e_rgb, cfg)
     mosaic = bayer_mosaic(e_rgb, cfg.bayer_pattern)
